@@ -1,0 +1,92 @@
+"""Linear time-invariant plants with Coulomb-friction and disturbance input columns, and exact ZOH."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import expm
+
+
+@dataclass(frozen=True)
+class FrictionElement:
+    """A Coulomb friction torque ``-level * sign(x[velocity_index])`` entering through ``column``.
+
+    Parameters
+    ----------
+    name : str
+        Label, e.g. ``"motor"`` or ``"load"``.
+    level : float
+        Friction torque magnitude, N·m.
+    velocity_index : int
+        State index of the velocity the friction opposes.
+    column : ndarray, shape (n,)
+        How one N·m of friction torque enters dx/dt.
+    """
+
+    name: str
+    level: float
+    velocity_index: int
+    column: np.ndarray
+
+
+@dataclass(frozen=True)
+class LinearPlant:
+    """Continuous LTI plant ``dx/dt = A x + B u + sum_i E_i f_i + E_d d``, ``y = C x``.
+
+    ``u`` is the command (units of the plant's input, e.g. amplifier volts); ``d`` is a
+    disturbance torque in N·m entering through ``E_disturbance``.
+    """
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    friction: tuple[FrictionElement, ...] = ()
+    E_disturbance: np.ndarray | None = None
+    state_names: tuple[str, ...] = ()
+    name: str = "linear"
+    meta: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self):
+        A = np.atleast_2d(np.asarray(self.A, float))
+        n = A.shape[0]
+        B = np.asarray(self.B, float).reshape(n, -1)
+        C = np.asarray(self.C, float).reshape(-1, n)
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "B", B)
+        object.__setattr__(self, "C", C)
+        if self.E_disturbance is not None:
+            object.__setattr__(
+                self, "E_disturbance", np.asarray(self.E_disturbance, float).reshape(n)
+            )
+        if not self.state_names:
+            object.__setattr__(self, "state_names", tuple(f"x{i + 1}" for i in range(n)))
+
+    @property
+    def n_states(self) -> int:
+        return self.A.shape[0]
+
+    def without_friction(self) -> LinearPlant:
+        return LinearPlant(
+            self.A, self.B, self.C, (), self.E_disturbance, self.state_names, self.name, self.meta
+        )
+
+    def discretize(self, T: float) -> tuple[np.ndarray, np.ndarray]:
+        """Exact zero-order-hold discretisation ``(Phi, Gamma)`` at sample time ``T`` (s)."""
+        return zoh(self.A, self.B, T)
+
+
+def zoh(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ZOH: ``Phi = e^{AT}``, ``Gamma = int_0^T e^{As} ds B`` from one block exponential.
+
+    The block form is exact even when ``A`` is singular (the flexible joint has a pole at 0).
+    """
+    A = np.atleast_2d(np.asarray(A, float))
+    n = A.shape[0]
+    B = np.asarray(B, float).reshape(n, -1)
+    m = B.shape[1]
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = expm(M * T)
+    return E[:n, :n], E[:n, n:]

@@ -1,0 +1,44 @@
+"""Shared pydantic base for spec models: strict (unknown keys are errors) and immutable."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class StrictModel(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Requirements(StrictModel):
+    """Design requirements. Any subset; each is checked where the method can evaluate it."""
+
+    settling_time: float | None = Field(None, gt=0, description="2 % settling time limit of a step, s")
+    overshoot: float | None = Field(None, ge=0, description="step overshoot limit, fraction (0.2 = 20 %)")
+    steady_state_error: float | None = Field(
+        None, ge=0, description="limit on |steady-state error| for step and ramp, output units"
+    )
+    limit_cycle_amplitude: float | None = Field(
+        None, ge=0, description="largest acceptable limit-cycle amplitude of the output, output units"
+    )
+    peak_effort: float | None = Field(None, gt=0, description="limit on |u| peak, input units")
+
+
+def as_matrix(value, name: str, shape: tuple[int, int] | None = None) -> np.ndarray:
+    """A diagonal given as a list or a full matrix given as a list of rows."""
+    arr = np.asarray(value, float)
+    if arr.ndim == 1:
+        arr = np.diag(arr)
+    if arr.ndim != 2 or arr.shape[0] != arr.shape[1]:
+        raise ValueError(f"{name} must be a diagonal list or a square matrix")
+    if shape is not None and arr.shape != shape:
+        raise ValueError(f"{name} must be {shape[0]}x{shape[1]}, got {arr.shape[0]}x{arr.shape[1]}")
+    return arr
+
+
+def check_psd(M: np.ndarray, name: str) -> None:
+    if not np.allclose(M, M.T, atol=1e-12 * max(1.0, np.abs(M).max())):
+        raise ValueError(f"{name} must be symmetric")
+    lam = np.linalg.eigvalsh(M)
+    if lam.min() < -1e-10 * max(1.0, abs(lam).max()):
+        raise ValueError(f"{name} must be positive semidefinite (smallest eigenvalue {lam.min():.3g})")

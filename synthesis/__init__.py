@@ -1,0 +1,1 @@
+"""Design methods that turn a plant and weights into a controller."""

@@ -1,0 +1,123 @@
+"""Delayed-output digital tracking control: discrete error integrators plus delayed output samples.
+
+J.-G. Kim, "A Study on the Robust Digital Tracking Control of a Robot with Flexible Joints",
+section III, eqs (2), (6)-(9). The controller is
+
+    u(k) = -( K1 y(k) + K2 y(k-h) + ... + K_{d+1} y(k-d h) + sum_j K_{d+1+j} xi_j(k) )
+
+with integrators xi_j(k+1) = xi_j(k) + T xi_{j+1}(k) and xi_m(k+1) = xi_m(k) + T (y(k) - r(k)),
+so for m = 2, xi_1 = x5 and xi_2 = x6 of the paper.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DelayedOutputStructure:
+    """Controller structure: sample time ``T`` (s), basic delay ``h`` (samples), ``n_delays``
+    delayed output samples beyond the current one, and ``n_integrators`` error integrators."""
+
+    T: float
+    h: int = 2
+    n_delays: int = 3
+    n_integrators: int = 2
+
+    @property
+    def n_gains(self) -> int:
+        return self.n_delays + 1 + self.n_integrators
+
+    @property
+    def gain_names(self) -> tuple[str, ...]:
+        return tuple(f"K{i + 1}" for i in range(self.n_gains))
+
+    @property
+    def buffer_length(self) -> int:
+        """Samples of past output the controller stores: y(k-1) ... y(k - n_delays h)."""
+        return self.n_delays * self.h
+
+    @property
+    def delays(self) -> tuple[int, ...]:
+        return tuple(i * self.h for i in range(self.n_delays + 1))
+
+
+@dataclass(frozen=True)
+class DelayedOutputController:
+    """A digital controller of the structure above with fixed gains.
+
+    Its state is ``[xi_1 .. xi_m, y(k-1) .. y(k-L)]``. Use :meth:`initial_state`, then per
+    sample :meth:`step` (returns the command and the next state).
+    """
+
+    structure: DelayedOutputStructure
+    gains: np.ndarray
+
+    def __post_init__(self):
+        g = np.asarray(self.gains, float).ravel()
+        if g.size != self.structure.n_gains:
+            raise ValueError(f"expected {self.structure.n_gains} gains, got {g.size}")
+        object.__setattr__(self, "gains", g)
+
+    @classmethod
+    def from_dict(cls, structure: DelayedOutputStructure, gains: dict[str, float]):
+        missing = [n for n in structure.gain_names if n not in gains]
+        if missing:
+            raise KeyError(f"missing gains: {', '.join(missing)}")
+        return cls(structure, np.array([gains[n] for n in structure.gain_names]))
+
+    @property
+    def T(self) -> float:
+        return self.structure.T
+
+    def gains_dict(self) -> dict[str, float]:
+        return {n: float(v) for n, v in zip(self.structure.gain_names, self.gains, strict=True)}
+
+    @property
+    def output_gains(self) -> np.ndarray:
+        return self.gains[: self.structure.n_delays + 1]
+
+    @property
+    def integrator_gains(self) -> np.ndarray:
+        return self.gains[self.structure.n_delays + 1 :]
+
+    def initial_state(self, y0: float = 0.0, xi0=None) -> np.ndarray:
+        """State at k = 0 with the delay line holding ``y0`` (eq (9) holds the past at y(0))."""
+        s = self.structure
+        xi = np.zeros(s.n_integrators) if xi0 is None else np.asarray(xi0, float)
+        return np.concatenate([xi, np.full(s.buffer_length, float(y0))])
+
+    def command(self, state: np.ndarray, y: float) -> float:
+        s = self.structure
+        m = s.n_integrators
+        past = state[m:]
+        ys = [y] + [past[d - 1] for d in s.delays[1:]]
+        return -float(self.output_gains @ np.asarray(ys) + self.integrator_gains @ state[:m])
+
+    def step(self, state: np.ndarray, y: float, r: float) -> tuple[float, np.ndarray]:
+        """Command ``u(k)`` from the sample ``y(k)`` and reference ``r(k)``, and the next state."""
+        u = self.command(state, y)
+        s = self.structure
+        m = s.n_integrators
+        nxt = np.empty_like(state)
+        xi = state[:m]
+        nxt[: m - 1] = xi[: m - 1] + s.T * xi[1:]
+        nxt[m - 1] = xi[m - 1] + s.T * (y - r)
+        if s.buffer_length:
+            nxt[m] = y
+            nxt[m + 1 :] = state[m:-1]
+        return u, nxt
+
+    def transfer(self, z: complex | np.ndarray) -> complex | np.ndarray:
+        """``D(z)`` with ``u = -D(z) y`` when ``r = 0`` (integrators included)."""
+        s = self.structure
+        z = np.asarray(z, complex)
+        D = sum(k * z ** (-d) for k, d in zip(self.output_gains, s.delays, strict=True))
+        # chain of integrators: xi_m = T/(z-1) y, xi_{j} = T/(z-1) xi_{j+1}
+        integ = T_over = s.T / (z - 1.0)
+        for j in range(s.n_integrators - 1, -1, -1):
+            D = D + self.integrator_gains[j] * integ
+            integ = integ * T_over
+        return D
