@@ -48,7 +48,7 @@ def kim_flexible_joint(params: KimParameters | None = None, **overrides) -> Line
     Friction torques ``f`` are in N·m; the motor column is 1/(n·Jm) (the paper prints 736
     for 763.3, a misprint).
     """
-    p = (params or KimParameters()).replace(**overrides) if overrides else (params or KimParameters())
+    p = (params or KimParameters()).replace(**overrides)
     motor_damping = p.Kt * p.Kb / (p.R * p.Jm) + p.Bm / p.Jm
     A = np.array(
         [

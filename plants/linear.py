@@ -56,9 +56,7 @@ class LinearPlant:
         object.__setattr__(self, "B", B)
         object.__setattr__(self, "C", C)
         if self.E_disturbance is not None:
-            object.__setattr__(
-                self, "E_disturbance", np.asarray(self.E_disturbance, float).reshape(n)
-            )
+            object.__setattr__(self, "E_disturbance", np.asarray(self.E_disturbance, float).reshape(n))
         if not self.state_names:
             object.__setattr__(self, "state_names", tuple(f"x{i + 1}" for i in range(n)))
 

@@ -1,0 +1,1 @@
+"""Verification: simulation of the real sampled-data loop, limit cycles, checks, discrepancy."""
