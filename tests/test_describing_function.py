@@ -1,0 +1,140 @@
+"""Describing functions (Coulomb friction, saturation, relay, backlash) and Kim's Table 1 predictions."""
+
+from pathlib import Path
+
+import control
+import numpy as np
+import pytest
+import yaml
+
+from plants import KimParameters, kim_flexible_joint
+from synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
+from verification.describing_function import (
+    LAMBDA_STAR,
+    backlash_df,
+    coulomb_df,
+    coulomb_df_time_domain,
+    linear_part,
+    predict_limit_cycles,
+    relay_df,
+    saturation_df,
+)
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def table1() -> dict:
+    for name in ("kim_flexible_joint.yaml", "kim_table1.yaml"):
+        path = EXAMPLES / name
+        if path.exists():
+            doc = yaml.safe_load(path.read_text())
+            if "table1" in (doc.get("paper") or {}):
+                return doc["paper"]["table1"]
+    raise FileNotFoundError("no paper.table1 in examples/")
+
+
+def controller(gains: dict) -> DelayedOutputController:
+    return DelayedOutputController.from_dict(DelayedOutputStructure(T=0.05), gains)
+
+
+@pytest.mark.parametrize("lam", [0.3, 0.5, 0.536, 0.538, 0.6, 0.75, 0.9, 0.95, 0.98])
+def test_coulomb_df_matches_time_domain_harmonic_fit(lam):
+    # both sides of the corrected branch point lam* = 0.537
+    assert coulomb_df(1 / lam) == pytest.approx(coulomb_df_time_domain(1 / lam, n_periods=30), abs=1e-6)
+
+
+def test_coulomb_df_branch_point_and_limits():
+    assert LAMBDA_STAR == pytest.approx(0.5370, abs=1e-4)
+    below, above = coulomb_df(1 / (LAMBDA_STAR * (1 - 1e-9))), coulomb_df(1 / (LAMBDA_STAR * (1 + 1e-9)))
+    assert below == pytest.approx(above, abs=1e-6)
+    assert coulomb_df(1e6) == pytest.approx(1.0 + 4j / (np.pi * 1e6), abs=1e-9)  # b ~ 4 lam/pi
+    assert coulomb_df(1.0) == 0 and coulomb_df(0.5) == 0
+    # printed small-lam branch a = 1 - lam^2 disagrees with the time response; a = 1 - 2 lam^2 agrees
+    lam = 0.4
+    assert coulomb_df_time_domain(1 / lam, n_periods=30).real == pytest.approx(1 - 2 * lam**2, abs=1e-4)
+    # -1/N is single-valued in phase (the prediction's scan relies on it)
+    N = coulomb_df(1 / np.linspace(0.01, 0.999, 400))
+    assert np.all(np.diff(np.angle(N)) > 0) and np.all(np.diff(np.abs(N)) < 0)
+
+
+def test_generic_dfs_match_python_control():
+    A = np.array([0.3, 0.9, 1.5, 2.0, 4.0, 10.0])
+    assert saturation_df(A, 1.5) == pytest.approx(
+        control.describing_function(control.saturation_nonlinearity(1.5), A), rel=1e-12
+    )
+    numeric = control.describing_function(control.saturation_nonlinearity(1.5), A, try_method=False)
+    assert saturation_df(A, 1.5) == pytest.approx(numeric.real, abs=1e-3)
+    A = np.array([0.5, 1.2, 2.0, 5.0])
+    for c in (0.0, 0.4):
+        assert relay_df(A, 1.0, c) == pytest.approx(
+            control.describing_function(control.relay_hysteresis_nonlinearity(1.0, c), A), rel=1e-12
+        )
+    relay = control.relay_hysteresis_nonlinearity(2.0, 0.0)
+    numeric = control.describing_function(relay, A, try_method=False)
+    assert relay_df(A, 2.0) == pytest.approx(numeric, rel=2e-3)
+    A = np.array([0.35, 0.5, 1.2, 2.0, 5.0])
+    assert backlash_df(A, 0.6) == pytest.approx(
+        control.describing_function(control.friction_backlash_nonlinearity(0.6), A), rel=1e-12
+    )
+    assert backlash_df(0.2, 0.6) == 0
+
+
+def test_linear_part_from_state_space_matches_closed_form():
+    p = KimParameters()
+    ctrl = controller(table1()["L1"]["gains"])
+    w = np.geomspace(0.1, 60.0, 50)
+    s = 1j * w
+    zoh = (1 - np.exp(-s * ctrl.T)) / (s * ctrl.T)
+    expected = (
+        p.Kt * p.Kb / (p.R * p.Jm * s)
+        + p.Ks * p.J / (p.n**2 * p.Jm * (p.J * s**2 + p.Ks))
+        + p.Ka
+        * p.Kt
+        / p.R
+        * zoh
+        * ctrl.transfer(np.exp(s * ctrl.T))
+        * p.Kp
+        * p.Ks
+        / (p.n * p.Jm * s**2 * (p.J * s**2 + p.Ks))
+    )
+    assert linear_part(kim_flexible_joint(), ctrl, w) == pytest.approx(expected, rel=1e-9)
+
+
+@pytest.mark.parametrize("case", ["L1", "L2", "L3"])
+def test_table1_describing_function_columns(case):
+    ref = table1()[case]
+    analysis = predict_limit_cycles(kim_flexible_joint(), controller(ref["gains"]))
+    assert len(analysis.stable) == 1, analysis.predictions
+    pred = analysis.stable[0]
+    df = ref["describing_function"]
+    assert pred.residual < 1e-9
+    assert pred.omega == pytest.approx(df["omega"], rel=0.05)
+    assert pred.M_volts == pytest.approx(df["M_volts"], rel=0.05)
+    assert pred.M1 == pytest.approx(df["M1"], rel=0.05)
+    # unit bookkeeping: M is in N·m, M_volts = M R / Kt
+    p = KimParameters()
+    assert pred.M == pytest.approx(pred.M_volts * p.Kt / p.R)
+    assert pred.lam == pytest.approx(p.Fm / pred.M)
+
+
+def test_readjustment_direction_of_table1():
+    # the paper's hand tuning L1 -> L2 -> L3 shrinks the predicted amplitude and lowers omega
+    t = table1()
+    plant = kim_flexible_joint()
+    preds = [predict_limit_cycles(plant, controller(t[c]["gains"])).stable[0] for c in ("L1", "L2", "L3")]
+    assert preds[0].M1 > preds[1].M1 > preds[2].M1
+    assert preds[0].omega > preds[1].omega > preds[2].omega
+
+
+def test_unknown_cut_is_an_error():
+    with pytest.raises(ValueError, match="no friction element"):
+        linear_part(kim_flexible_joint(), controller(table1()["L1"]["gains"]), 1.0, cut="gear_friction")
+
+
+def test_plot_returns_figure():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    analysis = predict_limit_cycles(kim_flexible_joint(), controller(table1()["L1"]["gains"]))
+    fig = analysis.plot()
+    assert len(fig.axes[0].lines) >= 3
