@@ -389,7 +389,7 @@ def predict_limit_cycles(
     controller,
     *,
     omega_range: tuple[float, float] | None = None,
-    n_omega: int = 3000,
+    n_omega: int = 1500,
     cut: str = "motor_friction",
 ) -> LimitCycleAnalysis:
     """Solve ``1 + N(M) L(jw) = 0`` for the friction element ``cut``.
