@@ -1,0 +1,798 @@
+"""Sampled-data simulation of a LinearPlant with sticking Coulomb friction under a digital controller.
+
+The plant ``dx/dt = A x + B u + sum_i E_i f_i + E_d d`` runs in continuous time; the controller runs
+at ``t = kT`` on the sampled (optionally lagged, quantised) output and its command is held (ZOH),
+applied after an optional computational delay. Each :class:`plants.FrictionElement` gives a
+Coulomb torque ``f_i = -level_i sign(v_i)`` while its velocity ``v_i`` is nonzero. At ``v_i = 0``
+the element sticks when the torque needed to hold it, ``|lambda_i| <= level_i``; then ``v_i`` is
+held at exactly 0 (the dynamics are projected onto the constraint) until ``|lambda_i|`` reaches
+``level_i`` (breakaway). Static and kinetic levels are equal (no Stribeck effect).
+
+Within a sample interval each friction mode (stuck / sliding + / sliding - per element) has affine
+dynamics, so two integration strategies are offered:
+
+* :class:`Exact` (default): the augmented state ``[x, u, d, d', 1]`` evolves by ``exp(M_mode t)``,
+  exact for constant or piecewise-affine disturbances. Exponentials are cached per (mode,
+  substep length); events (velocity zero crossing, breakaway) are found by root-finding on the
+  Taylor series of the same exact solution, summed to machine precision over one substep.
+* :class:`Stiff`: scipy ``solve_ivp`` (Radau by default) with terminal events, for any
+  disturbance ``d(t)``; also the tight-tolerance reference in the tests.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+from plants.linear import LinearPlant
+
+
+@dataclass(frozen=True)
+class Exact:
+    """Piecewise matrix-exponential integration (exact for piecewise-affine inputs).
+
+    Parameters
+    ----------
+    max_substep : float, optional
+        Longest event-detection substep, s. Default ``0.5 / rho`` with ``rho`` the spectral radius
+        of the plant matrix (and ``1/sensor_lag``), and at most a quarter sample. Sign changes and
+        tangential dips of the event functions are detected on this grid, then located exactly.
+    """
+
+    max_substep: float | None = None
+
+    @property
+    def name(self) -> str:
+        return "exact"
+
+
+@dataclass(frozen=True)
+class Stiff:
+    """scipy ``solve_ivp`` with terminal events between samples (any disturbance function)."""
+
+    rtol: float = 1e-8
+    atol: float = 1e-10
+    method: str = "Radau"
+
+    @property
+    def name(self) -> str:
+        return f"stiff ({self.method}, rtol={self.rtol:g}, atol={self.atol:g})"
+
+
+@dataclass(frozen=True)
+class FrictionEvent:
+    """A friction mode change: ``kind`` is ``"stick"``, ``"breakaway"`` or ``"reversal"``."""
+
+    t: float
+    element: str
+    kind: str
+
+
+@dataclass(frozen=True)
+class SimulationStats:
+    """How the run was computed (solver honesty) and how long it took."""
+
+    solver: str
+    n_samples: int
+    n_friction_events: int
+    n_stick_intervals: int
+    n_matrix_exponentials: int
+    substeps_per_interval: int
+    wall_time_s: float
+
+
+@dataclass(frozen=True)
+class Solution:
+    """Result of :func:`simulate`.
+
+    ``t`` is the sample grid ``kT`` (or the ``output_dt`` grid); ``x`` (len(t), n) plant states,
+    ``y = C x`` true output, ``u`` applied (saturated, quantised, delayed) command held at ``t``,
+    ``r`` the reference at ``t``. ``u_command`` and ``y_measured`` are the controller's raw output
+    and its input at ``sample_times``. ``stuck[:, i]`` tells whether friction element ``i`` is stuck.
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    r: np.ndarray
+    sample_times: np.ndarray
+    stats: SimulationStats
+    u_command: np.ndarray
+    y_measured: np.ndarray
+    stuck: np.ndarray
+    events: tuple[FrictionEvent, ...] = ()
+    friction_names: tuple[str, ...] = ()
+    state_names: tuple[str, ...] = ()
+    T: float = 0.0
+    computational_delay: float = 0.0
+
+    def plot(self):
+        import matplotlib.pyplot as plt
+
+        fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(8, 5))
+        ax1.plot(self.t, self.r, "k--", lw=1, label="r")
+        ax1.plot(self.t, self.y, lw=1.2, label="y")
+        for i, name in enumerate(self.friction_names):
+            s = self.stuck[:, i]
+            if s.any():
+                ax1.fill_between(
+                    self.t,
+                    0,
+                    1,
+                    where=s,
+                    transform=ax1.get_xaxis_transform(),
+                    alpha=0.12,
+                    step="post",
+                    label=f"{name} stuck",
+                )
+        ax1.set_ylabel("output")
+        ax1.legend(loc="best", fontsize=8)
+        ax2.step(self.t, self.u, where="post", lw=1)
+        ax2.set_ylabel("u (applied)")
+        ax2.set_xlabel("t (s)")
+        ax1.set_title(f"{self.stats.solver}: {self.stats.n_friction_events} friction events")
+        fig.tight_layout()
+        return fig
+
+
+# --------------------------------------------------------------------------------------------
+# hybrid mode bookkeeping
+
+
+@dataclass
+class _Mode:
+    key: tuple[int, ...]
+    M: np.ndarray  # (N, N) augmented generator
+    Lam: np.ndarray  # (n_stuck, N) holding torques of the stuck elements
+    stuck: tuple[int, ...]
+    Phi: np.ndarray  # (n_ev, N) event functions (>0 inside the mode)
+    PhiM: np.ndarray
+    ev_elem: tuple[int, ...]
+    ev_kind: tuple[str, ...]
+    stuck_mask: np.ndarray
+    stuck_levels: np.ndarray
+    grids: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.n_ev = self.Phi.shape[0]
+        self.PhiPhiM_T = np.vstack([self.Phi, self.PhiM]).T.copy()
+
+
+class _Hybrid:
+    """Augmented plant ``z = [x, (y_lag), u, D, D', 1]`` and its friction modes."""
+
+    def __init__(self, plant: LinearPlant, friction: bool, sensor_lag: float | None, max_substep):
+        A, B, C = plant.A, plant.B, plant.C
+        if B.shape[1] != 1 or C.shape[0] != 1:
+            raise ValueError("simulate() handles SISO plants (one input column, one output row)")
+        n = A.shape[0]
+        na = n + (1 if sensor_lag else 0)
+        self.n, self.na, self.N = n, na, na + 4
+        self.iu, self.iD, self.id1, self.i1 = na, na + 1, na + 2, na + 3
+        Aa = np.zeros((na, na))
+        Aa[:n, :n] = A
+        if sensor_lag:
+            Aa[n, :n] = C[0] / sensor_lag
+            Aa[n, n] = -1.0 / sensor_lag
+        pad = lambda v: np.concatenate([np.asarray(v, float).ravel(), np.zeros(na - n)])  # noqa: E731
+        Ed = pad(plant.E_disturbance) if plant.E_disturbance is not None else np.zeros(na)
+        self.F_base = np.zeros((na, self.N))
+        self.F_base[:, :na] = Aa
+        self.F_base[:, self.iu] = pad(B[:, 0])
+        self.F_base[:, self.iD] = Ed
+        self.elements = tuple(plant.friction) if friction else ()
+        self.cols = np.array([pad(e.column) for e in self.elements]).reshape(len(self.elements), na)
+        self.vidx = np.array([e.velocity_index for e in self.elements], int)
+        self.levels = np.array([float(e.level) for e in self.elements])
+        self.C = C[0]
+        self.lag = sensor_lag
+        self._modes: dict[tuple[int, ...], _Mode] = {}
+        rho = float(np.max(np.abs(np.linalg.eigvals(A)))) if n else 0.0
+        if sensor_lag:
+            rho = max(rho, 1.0 / sensor_lag)
+        self.h_max = max_substep if max_substep else (0.5 / rho if rho > 0 else np.inf)
+        self.n_expm = 0
+
+    # ---- modes
+    def mode(self, key: tuple[int, ...]) -> _Mode:
+        m = self._modes.get(key)
+        if m is None:
+            m = self._modes[key] = self._build(key)
+        return m
+
+    def _build(self, key):
+        na, N = self.na, self.N
+        F = self.F_base.copy()
+        for i, s in enumerate(key):
+            if s:
+                F[:, self.i1] -= s * self.levels[i] * self.cols[i]
+        stuck = tuple(i for i, s in enumerate(key) if s == 0)
+        Lam = np.zeros((0, N))
+        if stuck:
+            ES = self.cols[list(stuck)].T  # (na, ns)
+            PS = np.zeros((len(stuck), na))
+            PS[np.arange(len(stuck)), self.vidx[list(stuck)]] = 1.0
+            G = PS @ ES
+            Gi = np.linalg.inv(G)
+            Lam = -Gi @ PS @ F
+            F = F + ES @ Lam  # projection: stuck velocities have zero derivative
+            F[self.vidx[list(stuck)], :] = 0.0
+        M = np.zeros((N, N))
+        M[:na] = F
+        M[self.iD, self.id1] = 1.0
+        rows, elem, kind = [], [], []
+        for i, s in enumerate(key):
+            if s:
+                r = np.zeros(N)
+                r[self.vidx[i]] = s
+                rows.append(r)
+                elem.append(i)
+                kind.append("v")
+        for j, i in enumerate(stuck):
+            for sg in (1.0, -1.0):  # level - lambda > 0 and level + lambda > 0
+                r = -sg * Lam[j].copy()
+                r[self.i1] += self.levels[i]
+                rows.append(r)
+                elem.append(i)
+                kind.append("f")
+        Phi = np.array(rows).reshape(len(rows), N)
+        mask = np.array([s == 0 for s in key], bool)
+        return _Mode(
+            key, M, Lam, stuck, Phi, Phi @ M, tuple(elem), tuple(kind), mask, self.levels[list(stuck)]
+        )
+
+    def grid(self, mode: _Mode, L: float):
+        """``(n_sub, h, [I; E(h); E(2h); ...; E(n_sub h)], E(L))`` for an interval of length ``L``."""
+        g = mode.grids.get(L)
+        if g is None:
+            n_sub = max(1, int(np.ceil(L / self.h_max - 1e-9))) if mode.n_ev else 1
+            h = L / n_sub
+            E = expm_small(mode.M * h)
+            self.n_expm += 1
+            blocks = [np.eye(self.N), E]
+            for _ in range(n_sub - 1):
+                blocks.append(E @ blocks[-1])
+            g = mode.grids[L] = (n_sub, h, np.vstack(blocks), blocks[-1], _taylor_stack(mode.M, h))
+        return g
+
+    # ---- consistency
+    def consistent_violation(self, key, z) -> float:
+        """0 when ``key`` is a consistent mode at ``z`` (stuck torques within levels, sliding-from-
+        rest elements accelerating the way they slide), else a positive violation measure."""
+        m = self.mode(key)
+        viol = 0.0
+        if m.stuck:
+            lam = m.Lam @ z
+            viol += float(
+                np.sum(np.maximum(np.abs(lam) - self.levels[list(m.stuck)], 0.0) / self.levels[list(m.stuck)])
+            )
+        for i, s in enumerate(key):
+            if s and z[self.vidx[i]] == 0.0:
+                a = s * (m.M[self.vidx[i]] @ z)
+                if a < 0:  # relative to the deceleration the friction level alone gives
+                    viol += -a / (abs(self.cols[i, self.vidx[i]]) * self.levels[i] + 1e-300)
+        return viol
+
+    def resolve(self, z, forced: dict[int, tuple[int, ...]] | None = None) -> tuple[int, ...]:
+        """The consistent mode at ``z``; elements with ``v == 0`` are free (stuck preferred)."""
+        forced = forced or {}
+        opts = []
+        for i in range(len(self.elements)):
+            v = z[self.vidx[i]]
+            if i in forced:
+                opts.append(forced[i])
+            elif v == 0.0:
+                opts.append((0, 1, -1))
+            else:
+                opts.append((1 if v > 0 else -1,))
+        cands = sorted(itertools.product(*opts), key=lambda k: sum(1 for s in k if s))
+        best, best_v = None, np.inf
+        for key in cands:
+            v = self.consistent_violation(key, z)
+            if v <= 1e-12:
+                return key
+            if v < best_v:
+                best, best_v = key, v
+        return best
+
+
+def expm_small(A: np.ndarray) -> np.ndarray:
+    """``exp(A)`` for small dense matrices by scaling and squaring of a degree-18 Taylor series.
+
+    Pure numpy: scipy's Pade code calls LAPACK, whose threading costs milliseconds on 9x9 matrices
+    when cores are shared. Truncation error below ``1e-20 ||A||`` before squaring.
+    """
+    nrm = float(np.max(np.sum(np.abs(A), axis=0))) if A.size else 0.0
+    s = max(0, int(np.ceil(np.log2(nrm / 0.25)))) if nrm > 0.25 else 0
+    X = A / (2.0**s)
+    n = A.shape[0]
+    E = np.eye(n)
+    for k in range(18, 0, -1):  # Horner: I + X/1 (I + X/2 (I + ...))
+        E = np.eye(n) + (X @ E) / k
+    for _ in range(s):
+        E = E @ E
+    return E
+
+
+def _taylor_stack(M: np.ndarray, h: float) -> np.ndarray:
+    """``[I; M h; (M h)^2/2!; ...]`` down to terms below ``1e-17`` of the largest: for ``s <= h``
+    the exact solution is ``z(s) = sum_k (s/h)^k (Mh)^k/k! z`` summed to machine precision."""
+    N = M.shape[0]
+    terms = [np.eye(N)]
+    X = M * h
+    peak, small = 1.0, 0
+    for k in range(1, 200):
+        terms.append(terms[-1] @ X / k)
+        a = float(np.abs(terms[-1]).sum(axis=0).max())
+        peak = max(peak, a)
+        small = small + 1 if a <= 1e-17 * peak else 0
+        if small >= 2 or a == 0.0:
+            return np.vstack(terms)
+    raise RuntimeError("Taylor series did not converge; lower Exact(max_substep=...)")
+
+
+_SIG = np.linspace(0.0, 1.0, 17)
+_SIG_POW = _SIG[:, None] ** np.arange(121)
+
+
+def _earliest_root(C: np.ndarray):
+    """Earliest ``(sigma, j)`` in (0, 1] where polynomial ``j`` (coefficients ``C[:, j]``,
+    ascending, positive just after 0) reaches 0, or None."""
+    K = C.shape[0]
+    P = _SIG_POW[:, :K]
+    dC = C[1:] * np.arange(1, K)[:, None]
+    g = P @ C
+    dg = P[:, : K - 1] @ dC
+    ga, gb, da, db = g[:-1], g[1:], dg[:-1], dg[1:]
+    h = _SIG[1]
+    cross = (ga > 0) & (gb <= 0)
+    dip = (ga > 0) & (gb > 0) & (da < 0) & (db > 0) & (np.minimum(ga + da * h, gb - db * h) < 0)
+    cand = cross | dip
+    if not cand.any():
+        return None
+    pv = np.polynomial.polynomial.polyval
+    best = None
+    for p, j in zip(*np.nonzero(cand), strict=True):
+        a, b = _SIG[p], _SIG[p + 1]
+        if best is not None and a >= best[0]:
+            continue
+        c = C[:, j]
+        if not cross[p, j]:
+            sm = brentq(pv, a, b, args=(dC[:, j],), xtol=1e-16, rtol=1e-15)
+            fm = pv(sm, c)
+            if fm > 0:
+                continue
+            b, gb_ = sm, fm
+        else:
+            gb_ = gb[p, j]
+        s = brentq(pv, a, b, args=(c,), xtol=1e-16, rtol=1e-15) if gb_ < 0 else b
+        if best is None or s < best[0]:
+            best = (s, int(j))
+    return best
+
+
+# --------------------------------------------------------------------------------------------
+
+
+class _Run:
+    """One simulation: integrates the hybrid plant interval by interval and logs events."""
+
+    def __init__(self, hyb: _Hybrid, dist, record: bool):
+        self.h = hyb
+        self.dist = dist
+        self.events: list[FrictionEvent] = []
+        self.n_events = 0
+        self.n_stick = 0
+        self.pieces: list[tuple[float, np.ndarray, tuple]] | None = [] if record else None
+
+    def _log(self, old, new, t):
+        for i, (a, b) in enumerate(zip(old, new, strict=True)):
+            if a == b:
+                continue
+            kind = "stick" if b == 0 else ("breakaway" if a == 0 else "reversal")
+            if b == 0:
+                self.n_stick += 1
+            self.events.append(FrictionEvent(float(t), self.h.elements[i].name, kind))
+        if old != new:
+            self.n_events += 1
+
+    def event(self, z, mode: _Mode, row: int, t: float):
+        h = self.h
+        i = mode.ev_elem[row]
+        forced = {}
+        if mode.ev_kind[row] == "v":
+            z[h.vidx[i]] = 0.0
+        else:
+            lam = mode.Lam[mode.stuck.index(i)] @ z
+            forced[i] = (-1 if lam > 0 else 1,)
+        key = h.resolve(z, forced)
+        self._log(mode.key, key, t)
+        new = h.mode(key)
+        z[h.vidx[list(new.stuck)]] = 0.0
+        if self.pieces is not None:
+            self.pieces.append((t, z.copy(), key))
+        return z, new
+
+    def check_inputs(self, z, mode: _Mode, t: float):
+        """After an input jump: keep the mode if still consistent, else resolve it."""
+        if self.pieces is not None:
+            self.pieces.append((t, z.copy(), mode.key))
+        if not mode.stuck or np.all(np.abs(mode.Lam @ z) <= mode.stuck_levels):
+            return mode
+        key = self.h.resolve(z)
+        self._log(mode.key, key, t)
+        new = self.h.mode(key)
+        z[self.h.vidx[list(new.stuck)]] = 0.0
+        if self.pieces is not None:
+            self.pieces[-1] = (t, z.copy(), key)
+        return new
+
+    # ---- exact strategy
+    def advance_exact(self, z, mode: _Mode, t0: float, L: float):
+        hyb = self.h
+        N = hyb.N
+        g = mode.grids.get(L) or hyb.grid(mode, L)
+        if not mode.n_ev:
+            return g[3] @ z, mode
+        pos = 0
+        while True:
+            n_sub, hstep, stack = g[0], g[1], g[2]
+            m = n_sub - pos
+            Z = (stack[: (m + 1) * N] @ z).reshape(m + 1, N)  # row 0 is z itself
+            GD = Z @ mode.PhiPhiM_T
+            ne = mode.n_ev
+            Gb = GD[1:, :ne]
+            D = GD[:, ne:]
+            dip = (D[:-1] < 0) & (D[1:] > 0)
+            if (Gb > 0).all() and not dip.any():  # the common case: nothing near an event
+                z = Z[-1].copy()
+                break
+            Ga, Da, Db = GD[:-1, :ne], D[:-1], D[1:]
+            # sign change, or a dip between two positive values that the tangents say may cross 0
+            flag = (Gb < 0) | ((Ga > 0) & (Gb == 0))
+            flag |= dip & (np.minimum(Ga + Da * hstep, Gb - Db * hstep) < 0)
+            rows = flag.any(axis=1)
+            if not rows.any():
+                z = Z[-1].copy()
+                break
+            i = int(np.argmax(rows))
+            z, mode = self._fine(Z[i].copy(), mode, t0 + (pos + i) * hstep, hstep)
+            pos += i + 1
+            if pos >= n_sub:
+                break
+            g = mode.grids.get(L) or hyb.grid(mode, L)
+            if not mode.n_ev:
+                z = g[2][(n_sub - pos) * N : (n_sub - pos + 1) * N] @ z
+                break
+        if mode.stuck:
+            z[hyb.vidx[list(mode.stuck)]] = 0.0
+        return z, mode
+
+    def _fine(self, z, mode: _Mode, ta: float, L: float):
+        N = self.h.N
+        done = 0.0
+        guard = 0
+        while L - done > 1e-13 * L:
+            guard += 1
+            if guard > 10000:
+                raise RuntimeError(f"friction events accumulate (Zeno) near t = {ta + done:.6g} s")
+            rem = L - done
+            TS = (mode.grids.get(L) or self.h.grid(mode, L))[4]
+            V = (TS @ z).reshape(-1, N)
+            V *= ((rem / L) ** np.arange(V.shape[0]))[:, None]
+            if not mode.n_ev:
+                z = V.sum(axis=0)
+                break
+            g0 = mode.Phi @ z
+            tol = 1e-12 * (np.abs(mode.Phi) @ np.abs(z) + 1e-300)
+            # a row sitting at 0 may start with a round-off slope (just broken away): only a
+            # clearly negative slope means the mode is already left
+            dtol = 1e-9 * (np.abs(mode.PhiM) @ np.abs(z) + 1e-300)
+            neg = np.flatnonzero((g0 < -tol) | ((g0 <= 0) & (mode.PhiM @ z < -dtol)))
+            if neg.size:  # missed or inherited sign: resolve here
+                z, mode = self.event(z, mode, int(neg[0]), ta + done)
+                continue
+            hit = _earliest_root(V @ mode.Phi.T)
+            if hit is None:
+                z = V.sum(axis=0)
+                break
+            best, best_row = hit
+            z = (best ** np.arange(V.shape[0])) @ V
+            done += best * rem
+            z, mode = self.event(z, mode, best_row, ta + done)
+        return z, mode
+
+    # ---- stiff strategy
+    def advance_stiff(self, z, mode: _Mode, t0: float, L: float, opts: Stiff):
+        hyb = self.h
+        na = hyb.na
+        t, t1 = t0, t0 + L
+        u = z[hyb.iu]
+        dist = self.dist
+        guard = 0
+        while t1 - t > 1e-13 * max(L, 1e-300):
+            guard += 1
+            if guard > 10000:
+                raise RuntimeError(f"friction events accumulate (Zeno) near t = {t:.6g} s")
+            Mx, Mw, Phi = mode.M[:na, :na], mode.M[:na, na:], mode.Phi
+
+            def w(tt, u=u):
+                return np.array([u, dist(tt), 0.0, 1.0])
+
+            def rhs(tt, x, Mx=Mx, Mw=Mw):
+                return Mx @ x + Mw @ w(tt)
+
+            evs = []
+            for j in range(Phi.shape[0]):
+
+                def ev(tt, x, j=j, Phi=Phi):
+                    return Phi[j, :na] @ x + Phi[j, na:] @ w(tt)
+
+                ev.terminal, ev.direction = True, -1
+                evs.append(ev)
+            kw = {"jac": Mx} if opts.method in ("Radau", "BDF", "LSODA") else {}
+            sol = solve_ivp(
+                rhs,
+                (t, t1),
+                z[:na],
+                method=opts.method,
+                rtol=opts.rtol,
+                atol=opts.atol,
+                events=evs or None,
+                **kw,
+            )
+            if sol.status == -1:
+                raise RuntimeError(f"solve_ivp failed: {sol.message}")
+            hit = [(te[0], j) for j, te in enumerate(sol.t_events or []) if te.size]
+            if not hit:
+                z[:na] = sol.y[:, -1]
+                t = t1
+                break
+            te, j = min(hit)
+            z[:na] = sol.y_events[j][0]
+            z[hyb.iD] = dist(te)
+            z, mode = self.event(z, mode, j, te)
+            t = te
+        if mode.stuck:
+            z[hyb.vidx[list(mode.stuck)]] = 0.0
+        return z, mode
+
+
+# --------------------------------------------------------------------------------------------
+
+
+def _disturbance(disturbance):
+    """(callable d(t), breakpoints, affine(t) or None) for the supported disturbance forms."""
+    if disturbance is None:
+        disturbance = 0.0
+    if np.isscalar(disturbance):
+        d = float(disturbance)
+        return (lambda t: d), (), (lambda t: (d, 0.0))
+    if hasattr(disturbance, "affine") and hasattr(disturbance, "breakpoints"):
+        return (lambda t: float(disturbance(t))), tuple(disturbance.breakpoints), disturbance.affine
+    if callable(disturbance):
+        return (lambda t: float(disturbance(t))), (), None
+    raise TypeError("disturbance must be a float, a Step/Ramp reference, or a callable t -> N·m")
+
+
+def simulate(
+    plant: LinearPlant,
+    controller,
+    reference,
+    t_final: float,
+    *,
+    disturbance=0.0,
+    saturation: float | None = None,
+    quantization: float | None = None,
+    adc_quantization: float | None = None,
+    computational_delay: float = 0.0,
+    sensor_lag: float | None = None,
+    friction: bool = True,
+    x0=None,
+    solver=None,
+    output_dt: float | None = None,
+) -> Solution:
+    """Simulate the sampled-data loop: continuous plant with sticking friction, digital controller.
+
+    Parameters
+    ----------
+    plant : LinearPlant
+        SISO plant ``y = C x``; its ``friction`` elements act when ``friction`` is True.
+    controller
+        Object with ``T`` (s), ``initial_state(y0)`` and ``step(state, y, r) -> (u, next_state)``.
+        It runs at ``t = kT`` on the measured ``y(kT)`` and ``r(kT)``.
+    reference : callable
+        ``r(t)``, e.g. a :mod:`verification.references` object.
+    t_final : float
+        End time, s; rounded down to a whole number of samples.
+    disturbance : float, Step, Ramp or callable
+        Torque ``d(t)``, N·m, entering through ``plant.E_disturbance``. A general callable needs
+        ``solver=Stiff()`` (chosen automatically when ``solver`` is None).
+    saturation : float, optional
+        Command limit ``|u| <= saturation`` (input units).
+    quantization : float, optional
+        DAC step: the applied command is rounded to a multiple of it (before saturation).
+    adc_quantization : float, optional
+        ADC step on the measured output (output units).
+    computational_delay : float
+        ``d`` in [0, T): ``u(k)`` is applied at ``kT + d``; until then ``u(k-1)`` (``u(-1) = 0``).
+    sensor_lag : float, optional
+        Time constant, s, of a first-order lag between ``y`` and the sampler.
+    friction : bool
+        False simulates the plant without its friction elements.
+    x0 : array, optional
+        Initial plant state (zeros by default). A zero velocity starts stuck if it can.
+    solver : Exact or Stiff, optional
+        Integration strategy (default :class:`Exact`, or :class:`Stiff` for a general disturbance).
+    output_dt : float, optional
+        If given, ``Solution.t`` is ``arange(0, K T, output_dt)`` with the exact intersample state.
+
+    Returns
+    -------
+    Solution
+    """
+    wall0 = time.perf_counter()
+    T = float(controller.T)
+    d_cmp = float(computational_delay)
+    if not 0.0 <= d_cmp < T:
+        raise ValueError("computational_delay must lie in [0, T)")
+    dist, breaks, affine = _disturbance(disturbance)
+    if solver is None:
+        solver = Exact() if affine is not None else Stiff()
+    if isinstance(solver, Exact) and affine is None:
+        raise ValueError("Exact() needs a constant, Step or Ramp disturbance; use solver=Stiff()")
+    hyb = _Hybrid(plant, friction, sensor_lag, getattr(solver, "max_substep", None))
+    record = output_dt is not None
+    run = _Run(hyb, dist, record=record)
+    n, na, N = hyb.n, hyb.na, hyb.N
+    K = int(np.floor(t_final / T + 1e-9))
+
+    z = np.zeros(N)
+    if x0 is not None:
+        z[:n] = np.asarray(x0, float).ravel()
+    if sensor_lag:
+        z[n] = hyb.C @ z[:n]
+    z[hyb.i1] = 1.0
+    z[hyb.iD], z[hyb.id1] = affine(0.0) if affine is not None else (dist(0.0), 0.0)
+    key0 = hyb.resolve(z)
+    run._log(tuple(1 for _ in key0), key0, 0.0)
+    run.events.clear()
+    run.n_events = 0
+    mode = hyb.mode(key0)
+    z[hyb.vidx[list(mode.stuck)]] = 0.0
+
+    # intervals in one sample: [0, d) with the old command, [d, T) with the new one
+    offsets = [0.0, d_cmp] if d_cmp > 0 else [0.0]
+    lengths = [d_cmp, T - d_cmp] if d_cmp > 0 else [T]
+    brk = sorted(b for b in breaks if 0.0 < b < K * T)
+
+    Cz = np.concatenate([hyb.C, np.zeros(N - n)])
+    ts = np.arange(K + 1) * T
+    xs = np.empty((K + 1, n))
+    ymeas = np.empty(K + 1)
+    ucmd = np.empty(K + 1)
+    uapp = np.empty(K + 1)
+    rs = np.asarray(reference(ts), float) * np.ones(K + 1)
+    stuck_s = np.zeros((K + 1, len(hyb.elements)), bool)
+    cstate = None
+    u_prev = 0.0
+    exact = isinstance(solver, Exact)
+
+    def advance(z, mode, ta, L):
+        # split at disturbance breakpoints (where the affine piece changes)
+        tb = ta + L
+        cuts = [b for b in brk if ta < b < tb - 1e-12]
+        for c in cuts + [tb]:
+            if exact:
+                z, mode = run.advance_exact(z, mode, ta, c - ta)
+            else:
+                z, mode = run.advance_stiff(z, mode, ta, c - ta, solver)
+            if c != tb:
+                z[hyb.iD], z[hyb.id1] = affine(c) if affine is not None else (dist(c), 0.0)
+                mode = run.check_inputs(z, mode, c)
+            ta = c
+        return z, mode
+
+    for k in range(K + 1):
+        tk = k * T
+        xs[k] = z[:n]
+        stuck_s[k] = mode.stuck_mask
+        ym = z[n] if sensor_lag else float(Cz @ z)
+        if adc_quantization:
+            ym = np.round(ym / adc_quantization) * adc_quantization
+        ymeas[k] = ym
+        if cstate is None:
+            cstate = controller.initial_state(ym)
+        u, cstate = controller.step(cstate, ym, rs[k])
+        ucmd[k] = u
+        if quantization:
+            u = np.round(u / quantization) * quantization
+        if saturation is not None:
+            u = min(max(u, -saturation), saturation)
+        uapp[k] = u
+        if k == K:
+            break
+        for off, L in zip(offsets, lengths, strict=True):
+            z[hyb.iu] = u_prev if (off == 0.0 and d_cmp > 0) else u
+            if not exact:
+                z[hyb.iD] = dist(tk + off)
+            if mode.stuck or record:
+                mode = run.check_inputs(z, mode, tk + off)
+            if brk or not exact:
+                z, mode = advance(z, mode, tk + off, L)
+            else:
+                z, mode = run.advance_exact(z, mode, tk + off, L)
+        u_prev = u
+
+    if output_dt is None:
+        t_out, x_out, u_out, r_out, stuck_out = ts, xs, uapp, rs, stuck_s
+    else:
+        t_out = np.arange(0.0, K * T + 1e-9 * T, output_dt)
+        starts = np.array([p[0] for p in run.pieces])
+        idx = np.searchsorted(starts, t_out, side="right") - 1
+        x_out = np.empty((t_out.size, n))
+        u_out = np.empty(t_out.size)
+        stuck_out = np.zeros((t_out.size, len(hyb.elements)), bool)
+        cache: dict = {}
+        for j, (tt, ip) in enumerate(zip(t_out, idx, strict=True)):
+            t_p, z_p, key = run.pieces[max(ip, 0)]
+            dt = tt - t_p
+            m = hyb.mode(key)
+            if exact:
+                ck = (key, round(dt, 12))
+                E = cache.get(ck)
+                if E is None:
+                    E = cache[ck] = expm_small(m.M * dt)
+                zt = E @ z_p
+            else:
+                zt = z_p.copy()
+                if dt > 0:
+                    sol = solve_ivp(
+                        lambda s, x, m=m, u=z_p[hyb.iu]: (
+                            m.M[:na, :na] @ x + m.M[:na, na:] @ np.array([u, dist(s), 0.0, 1.0])
+                        ),
+                        (t_p, tt),
+                        z_p[:na],
+                        method=solver.method,
+                        rtol=solver.rtol,
+                        atol=solver.atol,
+                    )
+                    zt[:na] = sol.y[:, -1]
+            x_out[j] = zt[:n]
+            u_out[j] = z_p[hyb.iu]
+            stuck_out[j] = [s == 0 for s in key]
+        r_out = np.asarray(reference(t_out), float) * np.ones(t_out.size)
+
+    n_sub = hyb.grid(hyb.mode(key0), lengths[-1])[0] if exact else 0
+    stats = SimulationStats(
+        solver=solver.name,
+        n_samples=K + 1,
+        n_friction_events=run.n_events,
+        n_stick_intervals=run.n_stick,
+        n_matrix_exponentials=hyb.n_expm,
+        substeps_per_interval=n_sub,
+        wall_time_s=time.perf_counter() - wall0,
+    )
+    return Solution(
+        t=t_out,
+        x=x_out,
+        y=x_out @ hyb.C,
+        u=u_out,
+        r=r_out,
+        sample_times=ts,
+        stats=stats,
+        u_command=ucmd,
+        y_measured=ymeas,
+        stuck=stuck_out,
+        events=tuple(run.events),
+        friction_names=tuple(e.name for e in hyb.elements),
+        state_names=tuple(plant.state_names),
+        T=T,
+        computational_delay=d_cmp,
+    )
