@@ -121,3 +121,73 @@ class DelayedOutputController:
             D = D + self.integrator_gains[j] * integ
             integ = integ * T_over
         return D
+
+
+@dataclass(frozen=True)
+class AugmentedLoop:
+    """Open-loop matrices of the sampled plant with integrators and the output delay line.
+
+    State ``z = [x (n), xi (m), y(k-1) .. y(k-L)]``; ``z(k+1) = A0 z + Bu u + Br r``,
+    ``u = -K S z`` and the weighted vector of eq (8) is ``x_hat = E z``.
+    """
+
+    A0: np.ndarray
+    Bu: np.ndarray
+    Br: np.ndarray
+    S: np.ndarray
+    E: np.ndarray
+    C: np.ndarray
+    structure: DelayedOutputStructure
+
+    def closed_loop(self, K) -> np.ndarray:
+        return self.A0 - np.outer(self.Bu, np.asarray(K, float) @ self.S)
+
+    def spectral_radius(self, K) -> float:
+        return float(np.max(np.abs(np.linalg.eigvals(self.closed_loop(K)))))
+
+    def step_response(self, K, n_steps: int, amplitude: float = 1.0) -> np.ndarray:
+        """Output ``y(kT)``, k = 0..n_steps-1, of the linear closed loop for a step of ``r``."""
+        Acl = self.closed_loop(K)
+        z = np.zeros(Acl.shape[0])
+        C = self.C
+        y = np.empty(n_steps)
+        for k in range(n_steps):
+            y[k] = C @ z
+            z = Acl @ z + self.Br * amplitude
+        return y
+
+
+def augment(Phi: np.ndarray, Gamma: np.ndarray, C: np.ndarray, structure: DelayedOutputStructure):
+    """Build the :class:`AugmentedLoop` of eq (6) extended by the delay line of eq (7)."""
+    Phi = np.asarray(Phi, float)
+    n = Phi.shape[0]
+    Gamma = np.asarray(Gamma, float).reshape(n)
+    C = np.asarray(C, float).reshape(n)
+    m, L, T = structure.n_integrators, structure.buffer_length, structure.T
+    N = n + m + L
+    A0 = np.zeros((N, N))
+    A0[:n, :n] = Phi
+    for j in range(m - 1):
+        A0[n + j, n + j] = 1.0
+        A0[n + j, n + j + 1] = T
+    A0[n + m - 1, n + m - 1] = 1.0
+    A0[n + m - 1, :n] = T * C
+    if L:
+        A0[n + m, :n] = C
+        for i in range(1, L):
+            A0[n + m + i, n + m + i - 1] = 1.0
+    Bu = np.zeros(N)
+    Bu[:n] = Gamma
+    Br = np.zeros(N)
+    Br[n + m - 1] = -T
+    S = np.zeros((structure.n_gains, N))
+    S[0, :n] = C
+    for i, d in enumerate(structure.delays[1:], start=1):
+        S[i, n + m + d - 1] = 1.0
+    for j in range(m):
+        S[structure.n_delays + 1 + j, n + j] = 1.0
+    E = np.zeros((n + m, N))
+    E[:, : n + m] = np.eye(n + m)
+    Cz = np.zeros(N)
+    Cz[:n] = C
+    return AugmentedLoop(A0, Bu, Br, S, E, Cz, structure)
