@@ -276,40 +276,61 @@ class LimitCycle:
         return fig
 
 
+def _mid_crossings(tt, d):
+    """Interpolated times where ``d`` crosses its mid-level (max + min)/2."""
+    c = d - 0.5 * (d.max() + d.min())
+    nz = c != 0
+    ts, cs = tt[nz], c[nz]
+    i = np.flatnonzero(np.sign(cs[:-1]) != np.sign(cs[1:]))
+    return ts[i] - cs[i] * (ts[i + 1] - ts[i]) / (cs[i + 1] - cs[i]) if i.size else ts[i]
+
+
+def _omega(tc):
+    return float(np.pi * (tc.size - 1) / (tc[-1] - tc[0])) if tc.size >= 2 else 0.0
+
+
 def detect_limit_cycle(
     t, y, tail_fraction: float = 0.3, rel_threshold: float = 1e-3, abs_threshold: float = 1e-12
 ) -> LimitCycle:
-    """Detect a sustained oscillation in the last ``tail_fraction`` of ``y(t)``."""
+    """Detect a sustained oscillation in the last ``tail_fraction`` of ``y(t)``.
+
+    The trend (a ramp being tracked) is a straight line fitted jointly with a sinusoid at the
+    crossing frequency, so a tail holding a non-integer number of periods is not tilted.
+    """
     t = np.asarray(t, float)
     y = np.asarray(y, float)
     t_start = t[-1] - tail_fraction * (t[-1] - t[0])
     m = t >= t_start
     tt, yt = t[m], y[m]
-    p = np.polyfit(tt - tt[0], yt, 1) if tt.size > 2 else np.array([0.0, yt.mean()])
-    d = yt - np.polyval(p, tt - tt[0])
+    s = tt - tt[0]
+    p = np.polyfit(s, yt, 1) if tt.size > 2 else np.array([0.0, yt.mean()])
+    d = yt - np.polyval(p, s)
+    omega = _omega(_mid_crossings(tt, d))
+    fund = 0.0
+    for _ in range(6):  # trend and crossing frequency refine each other
+        if omega <= 0:
+            break
+        X = np.column_stack([np.ones_like(s), s, np.sin(omega * s), np.cos(omega * s)])
+        c = np.linalg.lstsq(X, yt, rcond=None)[0]
+        d = yt - c[0] - c[1] * s
+        fund = float(np.hypot(c[2], c[3]))
+        omega_new = _omega(_mid_crossings(tt, d))
+        if abs(omega_new - omega) <= 1e-9 * omega:
+            break
+        omega = omega_new
+    tc = _mid_crossings(tt, d)
+    omega = _omega(tc)
     amp = 0.5 * float(d.max() - d.min())
     thr = max(rel_threshold * float(np.ptp(y)), abs_threshold)
-    s = np.sign(d - 0.5 * (d.max() + d.min()))  # crossings of the mid-level
-    nz = s != 0
-    ts, ss = tt[nz], s[nz]
-    dd = (d - 0.5 * (d.max() + d.min()))[nz]
-    idx = np.flatnonzero(ss[:-1] != ss[1:])
-    tc = ts[idx] - dd[idx] * (ts[idx + 1] - ts[idx]) / (dd[idx + 1] - dd[idx]) if idx.size else idx
-    omega = float(np.pi * (idx.size - 1) / (tc[-1] - tc[0])) if idx.size >= 2 else 0.0
     omega_fft = 0.0
-    fund = 0.0
     if tt.size >= 8:
         dt = float(np.median(np.diff(tt)))
         F = np.fft.rfft(d * np.hanning(d.size))
         k = int(np.argmax(np.abs(F[1:]))) + 1
         omega_fft = float(2 * np.pi * k / (d.size * dt))
-    if omega > 0:
-        X = np.column_stack([np.sin(omega * tt), np.cos(omega * tt), np.ones_like(tt)])
-        c = np.linalg.lstsq(X, d, rcond=None)[0]
-        fund = float(np.hypot(c[0], c[1]))
     half = d.size // 2
     a1 = np.ptp(d[:half]) if half > 1 else 0.0
     a2 = np.ptp(d[half:]) if half > 1 else 0.0
     decay = float(a2 / a1) if a1 > 0 else 0.0
-    present = bool(amp > thr and idx.size >= 3 and decay >= 0.5)
-    return LimitCycle(present, amp, omega, omega_fft, fund, int(idx.size), decay, thr, float(t_start), t, y)
+    present = bool(amp > thr and tc.size >= 3 and decay >= 0.5)
+    return LimitCycle(present, amp, omega, omega_fft, fund, int(tc.size), decay, thr, float(t_start), t, y)
