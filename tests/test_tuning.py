@@ -16,13 +16,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
 def table1() -> dict:
-    for name in ("kim_flexible_joint.yaml", "kim_table1.yaml"):
-        path = EXAMPLES / name
-        if path.exists():
-            doc = yaml.safe_load(path.read_text())
-            if "table1" in (doc.get("paper") or {}):
-                return doc["paper"]["table1"]
-    raise FileNotFoundError("no paper.table1 in examples/")
+    return yaml.safe_load((EXAMPLES / "kim_flexible_joint.yaml").read_text())["paper"]["table1"]
 
 
 def controller(gains: dict) -> DelayedOutputController:
