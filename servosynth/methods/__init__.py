@@ -18,6 +18,7 @@ import importlib
 # kind -> module; adding a method is one line here.
 _MODULES = {
     "delayed_output_lq": "servosynth.methods.delayed_output",
+    "robust_deterministic": "servosynth.methods.robust_deterministic",
 }
 
 
