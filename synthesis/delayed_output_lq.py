@@ -80,19 +80,14 @@ class DelayedOutputResult:
 def leading_modes(loop: AugmentedLoop, K: np.ndarray, q: int) -> tuple[np.ndarray, np.ndarray]:
     """The ``q`` largest squared eigenvalue moduli of ``Acl(K)``, one per real mode or conjugate
     pair, and their exact gradients ``d|λ|²/dK`` from first-order perturbation
-    ``dλ = wᵀ dA v / (wᵀ v)``.
-
-    Constraining each of them (rather than only the maximum) gives IPOPT one smooth constraint
-    per mode, so several modes can sit on the bound at once, which is what the degenerate
-    literal-cost optimum does.
-    """
+    ``dλ = wᵀ dA v / (wᵀ v)``."""
     Acl = loop.closed_loop(K)
     lam, V = np.linalg.eig(Acl)
     lamL, W = np.linalg.eig(Acl.T)
     keep = [i for i in range(lam.size) if lam[i].imag >= -1e-12 * max(1.0, abs(lam[i]))]
     keep.sort(key=lambda i: -abs(lam[i]))
     keep = keep[:q]
-    vals = np.empty(q)
+    vals = np.zeros(q)
     grads = np.zeros((q, loop.S.shape[0]))
     for r, i in enumerate(keep):
         v = V[:, i]
@@ -100,20 +95,85 @@ def leading_modes(loop: AugmentedLoop, K: np.ndarray, q: int) -> tuple[np.ndarra
         dlam = -(w @ loop.Bu) * (loop.S @ v) / (w @ v)  # dAcl/dK_j = -Bu S_j
         vals[r] = abs(lam[i]) ** 2
         grads[r] = 2.0 * np.real(np.conj(lam[i]) * dlam)
-    vals[len(keep) :] = 0.0
     return vals, grads
+
+
+def disc_constraints(loop: AugmentedLoop, K: np.ndarray, rmax: float, q: int):
+    """Smooth constraints ``g(K) <= 0`` that hold iff every eigenvalue has modulus <= rmax.
+
+    The optimum of the degenerate literal cost puts two real closed-loop eigenvalues together on
+    the bound, where each eigenvalue alone is not differentiable (a Jordan block). Their sum ``s``
+    and product ``p`` are: they come from the leading invariant subspace of an ordered real Schur
+    form. Both roots of ``z² − s z + p`` lie in the closed disc of radius r iff (Jury)
+    ``p <= r²``, ``r² − s r + p >= 0`` and ``r² + s r + p >= 0``. The next ``q`` modes, simple
+    there, get one modulus constraint each. Returns ``(g, dg/dK)``.
+    """
+    from scipy.linalg import schur, solve_sylvester
+
+    Acl = loop.closed_loop(K)
+    lam = np.linalg.eigvals(Acl)
+    mods = np.sort(np.abs(lam))[::-1]
+    top = lam[np.argmax(np.abs(lam))]
+    # cluster: a complex pair, two leading reals, or a lone leading real
+    if abs(top.imag) > 1e-12 or (mods.size > 1 and _next_is_real(lam, top)):
+        k = 2
+    else:
+        k = 1
+    thresh = 0.5 * (mods[k - 1] + mods[k]) if mods.size > k else 0.0
+    T, Z, sdim = schur(Acl, output="real", sort=lambda re, im: np.hypot(re, im) > thresh)
+    if sdim != k:  # a tie with the next mode: fall back to the plain modulus of the leading mode
+        k = 1
+        T, Z, sdim = schur(Acl, output="real", sort=lambda re, im: np.hypot(re, im) >= mods[0] * (1 - 1e-9))
+        k = sdim
+    T11, T12, T22 = T[:k, :k], T[:k, k:], T[k:, k:]
+    Y = solve_sylvester(T11, -T22, T12) if T22.size else np.zeros((k, 0))
+    Wt = np.hstack([np.eye(k), Y]) @ Z.T  # left invariant basis, Wt @ V = I
+    V = Z[:, :k]
+    a = Wt @ loop.Bu
+    B = loop.S @ V  # row j: S_j V
+    p_gain = loop.S.shape[0]
+    if k == 2:
+        s, pr = np.trace(T11), np.linalg.det(T11)
+        adj = np.array([[T11[1, 1], -T11[0, 1]], [-T11[1, 0], T11[0, 0]]])
+        ds = -(B @ a)
+        dp = -np.einsum("jk,kl,l->j", B, adj, a)
+    else:
+        lam1 = T11[0, 0]
+        s, pr = 2.0 * lam1, lam1**2
+        dl = -(B[:, 0] * a[0])
+        ds, dp = 2.0 * dl, 2.0 * lam1 * dl
+    r = rmax
+    g = [pr - r * r, -(r * r - s * r + pr), -(r * r + s * r + pr)]
+    dg = [dp, -(-ds * r + dp), -(ds * r + dp)]
+    # remaining modes (outside the cluster), one modulus constraint each
+    vals, grads = leading_modes(loop, K, q + 2)
+    n_cluster_modes = 1  # the cluster is one entry of leading_modes (a pair or one real) ...
+    if k == 2 and abs(top.imag) <= 1e-12:
+        n_cluster_modes = 2  # ... or two real modes
+    g += list(vals[n_cluster_modes : n_cluster_modes + q] - r * r)
+    dg += list(grads[n_cluster_modes : n_cluster_modes + q])
+    g = np.asarray(g)
+    dg = np.asarray(dg).reshape(len(g), p_gain)
+    return g, dg
+
+
+def _next_is_real(lam: np.ndarray, top: complex) -> bool:
+    rest = list(lam)
+    rest.remove(top)
+    return abs(max(rest, key=abs).imag) <= 1e-12
 
 
 def spectral_radius_sq_gradient(loop: AugmentedLoop, K: np.ndarray) -> np.ndarray:
     return leading_modes(loop, K, 1)[1][0]
 
 
-class _LeadingModes(ca.Callback):
-    """CasADi wrapper of :func:`leading_modes` with its analytic Jacobian."""
+class _DiscConstraints(ca.Callback):
+    """CasADi wrapper of :func:`disc_constraints` with its analytic Jacobian."""
 
-    def __init__(self, name: str, loop: AugmentedLoop, q: int, opts=None):
+    def __init__(self, name: str, loop: AugmentedLoop, rmax: float, q: int, opts=None):
         ca.Callback.__init__(self)
-        self.loop, self.q, self.p = loop, q, loop.S.shape[0]
+        self.loop, self.rmax, self.q, self.p = loop, rmax, q, loop.S.shape[0]
+        self.m = 3 + q
         self.construct(name, opts or {})
 
     def get_n_in(self):
@@ -126,10 +186,10 @@ class _LeadingModes(ca.Callback):
         return ca.Sparsity.dense(self.p, 1)
 
     def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(self.q, 1)
+        return ca.Sparsity.dense(self.m, 1)
 
     def eval(self, arg):
-        return [leading_modes(self.loop, np.asarray(arg[0]).ravel(), self.q)[0]]
+        return [disc_constraints(self.loop, np.asarray(arg[0]).ravel(), self.rmax, self.q)[0]]
 
     def has_jacobian(self):
         return True
@@ -137,14 +197,15 @@ class _LeadingModes(ca.Callback):
     def get_jacobian(self, name, inames, onames, opts):
         # the constraint curvature (second derivative) comes from finite differences of this
         # exact Jacobian; the cost's Hessian stays exact
-        self._jac = _LeadingModesJac(name, self.loop, self.q, {"enable_fd": True, **opts})
+        self._jac = _DiscConstraintsJac(name, self.loop, self.rmax, self.q, {"enable_fd": True, **opts})
         return self._jac
 
 
-class _LeadingModesJac(ca.Callback):
-    def __init__(self, name, loop: AugmentedLoop, q: int, opts):
+class _DiscConstraintsJac(ca.Callback):
+    def __init__(self, name, loop: AugmentedLoop, rmax: float, q: int, opts):
         ca.Callback.__init__(self)
-        self.loop, self.q, self.p = loop, q, loop.S.shape[0]
+        self.loop, self.rmax, self.q, self.p = loop, rmax, q, loop.S.shape[0]
+        self.m = 3 + q
         self.construct(name, opts)
 
     def get_n_in(self):
@@ -154,13 +215,13 @@ class _LeadingModesJac(ca.Callback):
         return 1
 
     def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.p, 1) if i == 0 else ca.Sparsity.dense(self.q, 1)
+        return ca.Sparsity.dense(self.p, 1) if i == 0 else ca.Sparsity.dense(self.m, 1)
 
     def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(self.q, self.p)
+        return ca.Sparsity.dense(self.m, self.p)
 
     def eval(self, arg):
-        return [leading_modes(self.loop, np.asarray(arg[0]).ravel(), self.q)[1]]
+        return [disc_constraints(self.loop, np.asarray(arg[0]).ravel(), self.rmax, self.q)[1]]
 
 
 @dataclass(frozen=True)
@@ -279,13 +340,14 @@ class DelayedOutputProblem:
         if not ok:
             raise ValueError(f"augmented plant is not stabilisable: uncontrollable modes {bad}")
         K, J, f, grad = self._casadi_functions()
-        q = min(n_modes, loop.A0.shape[0])
-        modes = _LeadingModes("modes", loop, q)
+        q = min(n_modes, loop.A0.shape[0] - 2)
         rmax = self.max_spectral_radius
-        g = modes(K)
+        # the callbacks must outlive the solver, which calls back into them
+        callbacks = (_DiscConstraints("disc", loop, rmax, q), _DiscConstraints("unit_disc", loop, 1.0, q))
+        g, stable = callbacks[0](K), callbacks[1](K)
         # J is exact only for a stable loop; NaN outside makes IPOPT cut its step back
         # instead of accepting the meaningless (even negative) Lyapunov value there
-        nlp = {"x": K, "f": ca.if_else(g[0] < 1.0, J, np.nan), "g": g}
+        nlp = {"x": K, "f": ca.if_else(ca.mmax(stable) < 0.0, J, np.nan), "g": g}
         solver = ca.nlpsol(
             "delayed_output_lq",
             "ipopt",
@@ -305,7 +367,7 @@ class DelayedOutputProblem:
         runs = []
         for k0 in starts:
             try:
-                sol = solver(x0=k0, ubg=rmax**2, lbg=0.0)  # every leading mode inside the disc
+                sol = solver(x0=k0, ubg=0.0, lbg=-np.inf)  # every mode inside the disc
             except RuntimeError as exc:  # IPOPT evaluation failure: record and go on
                 runs.append({"start": k0.tolist(), "status": f"error: {exc}", "success": False})
                 continue
@@ -332,7 +394,7 @@ class DelayedOutputProblem:
         kb = np.asarray(best["gains"])
         gJ = np.asarray(grad(kb)).ravel()
         active = best["spectral_radius"] >= rmax * (1 - 1e-6)
-        gL = gJ + np.asarray(best["lam_g"]) @ leading_modes(loop, kb, q)[1]
+        gL = gJ + np.asarray(best["lam_g"]) @ disc_constraints(loop, kb, rmax, q)[1]
         return DelayedOutputResult(
             controller=DelayedOutputController(self.structure, kb),
             cost=float(self.cost(kb)),
