@@ -365,7 +365,7 @@ def test_siso_blocks_reproduce_their_frequency_response():
 def test_sampled_controller_with_zoh_and_delay_matches_a_hand_written_loop(delay):
     arm = Arm(g=9.81)
     T = 8e-3
-    ctrl = SampledPID(T, [120.0, 60.0], [50.0, 30.0], [15.0, 8.0])
+    ctrl = SampledPID(T, [60.0, 20.0], [20.0, 10.0], [4.0, 1.0])
     ref = point_to_point_reference([0.0, 0.0], [0.8, -0.6], 1.0)
     t_final = 1.6
     sol = simulate_robot(
