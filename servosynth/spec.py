@@ -11,7 +11,7 @@ from pydantic import Field, ValidationError, create_model, model_validator
 from servosynth import methods as _methods
 from servosynth.errors import InputError
 from servosynth.plant_specs import PLANT_SPECS
-from servosynth.spec_base import Requirements, StrictModel
+from servosynth.spec_base import Requirements, StrictModel, VerificationSpec
 
 
 class _SpecBase(StrictModel):
@@ -19,6 +19,7 @@ class _SpecBase(StrictModel):
     description: str | None = None
     sample_time: float | None = Field(None, gt=0, description="controller sample time T, s")
     requirements: Requirements = Field(default_factory=Requirements)
+    verification: VerificationSpec = Field(default_factory=VerificationSpec)
     paper: dict[str, Any] | None = Field(
         None, description="reference values printed in the paper, compared side by side in reports"
     )

@@ -24,6 +24,21 @@ class Requirements(StrictModel):
     peak_effort: float | None = Field(None, gt=0, description="limit on |u| peak, input units")
 
 
+class VerificationSpec(StrictModel):
+    """Scenarios of ``servosynth verify`` for single-joint sampled loops (SI units)."""
+
+    step: float = Field(0.2, description="step reference amplitude, output units (paper: 0.2 V)")
+    ramp_slope: float = Field(0.05, description="ramp reference slope, output units/s (paper: 0.05 V/s)")
+    t_final: float = Field(60.0, gt=0, description="simulated time per scenario, s")
+    disturbance: float = Field(0.0, description="constant disturbance torque, N·m")
+    saturation: float | None = Field(None, gt=0, description="command limit |u|, input units")
+    quantization: float | None = Field(None, gt=0, description="DAC step, input units")
+    computational_delay: float = Field(0.0, ge=0, description="delay from sample to command, s")
+    sensor_lag: float | None = Field(None, gt=0, description="first-order sensor time constant, s")
+    friction: bool = Field(True, description="simulate the plant's Coulomb friction")
+    tail_fraction: float = Field(0.3, gt=0, le=1, description="tail of the run checked for a limit cycle")
+
+
 def as_matrix(value, name: str, shape: tuple[int, int] | None = None) -> np.ndarray:
     """A diagonal given as a list or a full matrix given as a list of rows."""
     arr = np.asarray(value, float)

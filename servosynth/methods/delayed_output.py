@@ -200,3 +200,220 @@ def summary(result: dict) -> str:
         f"{s['wall_time_s']:.2f} s"
     )
     return "\n".join(lines)
+
+
+# -- verify: the real loop (continuous plant, sticking friction, ZOH controller) ----------------
+
+
+def controller_from(spec, gains_json: dict) -> DelayedOutputController:
+    try:
+        return DelayedOutputController.from_dict(_structure(spec), gains_json["gains"])
+    except KeyError as exc:
+        raise InputError("gains", f"{exc.args[0]} for the spec's controller structure") from None
+
+
+def _simulate(spec, controller, reference):
+    from verification.simulate import simulate
+
+    v = spec.verification
+    return simulate(
+        spec.plant.build(),
+        controller,
+        reference,
+        v.t_final,
+        disturbance=v.disturbance,
+        saturation=v.saturation,
+        quantization=v.quantization,
+        computational_delay=v.computational_delay,
+        sensor_lag=v.sensor_lag,
+        friction=v.friction,
+    )
+
+
+def verify(spec, gains_json: dict) -> dict:
+    """Simulate step and ramp on the nonlinear sampled-data loop; predict and detect limit cycles."""
+    from verification import checks
+    from verification.describing_function import predict_limit_cycles
+    from verification.references import Ramp, Step
+
+    v, req = spec.verification, spec.requirements
+    c = controller_from(spec, gains_json)
+    plant = spec.plant.build()
+    step = _simulate(spec, c, Step(v.step))
+    ramp = _simulate(spec, c, Ramp(v.ramp_slope))
+    sm = checks.step_metrics(step.t, step.y, v.step)
+    stab = checks.is_stable(step)
+    lc = checks.detect_limit_cycle(step.t, step.y, tail_fraction=v.tail_fraction)
+    sse_step = checks.steady_state_error(step, tail=v.tail_fraction)
+    sse_ramp = checks.steady_state_error(ramp, tail=v.tail_fraction)
+    effort = checks.peak_effort(step)
+    predicted = []
+    if plant.friction:
+        predicted = [p.as_dict() for p in predict_limit_cycles(plant, c)]
+    rho = _structure_loop(spec).spectral_radius(c.gains)
+    requirements = {
+        "stable": {"value": rho, "limit": 1.0, "pass": bool(stab.stable and rho < 1.0)},
+    }
+
+    def add(name, value, limit):
+        if limit is not None:
+            requirements[name] = {
+                "value": value,
+                "limit": limit,
+                "pass": bool(np.isfinite(value) and value <= limit),
+            }
+
+    add("settling_time", sm.settling_time, req.settling_time)
+    add("overshoot", sm.overshoot, req.overshoot)
+    sse = max(abs(sse_step.mean), abs(sse_ramp.mean))
+    add("steady_state_error", sse, req.steady_state_error)
+    add("limit_cycle_amplitude", lc.amplitude if lc.present else 0.0, req.limit_cycle_amplitude)
+    add("peak_effort", effort.value, req.peak_effort)
+    return {
+        "method": "delayed_output_lq",
+        "gains": c.gains_dict(),
+        "passed": all(r["pass"] for r in requirements.values()),
+        "requirements": requirements,
+        "limit_cycle": {
+            "predicted": predicted,
+            "simulated": {
+                "present": bool(lc.present),
+                "amplitude": float(lc.amplitude) if lc.present else 0.0,
+                "omega": float(lc.omega) if lc.present else None,
+            },
+        },
+        "steady_state_error": {"step": float(sse_step.mean), "ramp": float(sse_ramp.mean)},
+        "step": {
+            "amplitude": v.step,
+            "overshoot": sm.overshoot,
+            "settling_time": sm.settling_time,
+            "peak_effort": effort.value,
+        },
+        "simulation": {
+            "solver": step.stats.solver,
+            "t_final": v.t_final,
+            "friction": v.friction,
+            "n_friction_events": step.stats.n_friction_events,
+            "wall_time_s": step.stats.wall_time_s + ramp.stats.wall_time_s,
+        },
+    }
+
+
+def _structure_loop(spec):
+    return problem(spec)[0].loop
+
+
+def verify_summary(result: dict) -> str:
+    lines = ["requirement            value        limit   verdict"]
+    for k, r in result["requirements"].items():
+        lines.append(f"  {k:<20}{r['value']:>10.4g}{r['limit']:>12.4g}   {'pass' if r['pass'] else 'FAIL'}")
+    sim = result["limit_cycle"]["simulated"]
+    for p in result["limit_cycle"]["predicted"]:
+        lines.append(
+            f"  predicted limit cycle: omega {p['omega']:.3g} rad/s, M {p['M_volts']:.3g} motor V, "
+            f"M1 {p['M1']:.3g} ({'stable' if p['stable'] else 'unstable'})"
+        )
+    if sim["present"]:
+        lines.append(f"  simulated limit cycle: amplitude {sim['amplitude']:.3g} at {sim['omega']:.3g} rad/s")
+    else:
+        lines.append("  simulated limit cycle: none (tail at rest)")
+    e = result["steady_state_error"]
+    lines.append(f"  steady-state error: step {e['step']:.3g}, ramp {e['ramp']:.3g}")
+    lines.append("verdict: " + ("all requirements hold" if result["passed"] else "requirements fail"))
+    return "\n".join(lines)
+
+
+# -- tune-limit-cycle: section IV's readjustment, automated --------------------------------------
+
+
+def tune_limit_cycle(spec, gains_json: dict) -> dict:
+    from verification.tuning import readjust_gains
+
+    c = controller_from(spec, gains_json)
+    prob, why = problem(spec)
+    r = spec.requirements
+    res = readjust_gains(
+        prob.plant,
+        c,
+        max_spectral_radius=prob.max_spectral_radius,
+        overshoot_max=r.overshoot if r.overshoot is not None else 0.2,
+        settling_time_max=r.settling_time if r.settling_time is not None else 5.0,
+        step_amplitude=spec.verification.step,
+    )
+
+    def lc(x):
+        if x is None:
+            return None
+        return {"present": bool(x.present), "amplitude": float(x.amplitude) if x.present else 0.0}
+
+    out = {
+        "method": "delayed_output_lq",
+        "gains": res.gains,
+        "initial_gains": res.initial_gains,
+        "free": list(res.free),
+        "status": res.status,
+        "success": res.success,
+        "iterations": res.iterations,
+        "n_evaluations": res.n_evaluations,
+        "active_constraints": list(res.active_constraints),
+        "max_spectral_radius": res.max_spectral_radius,
+        "max_spectral_radius_reason": why,
+        "predicted_M1": {"before": res.predicted_before, "after": res.predicted_after},
+        "simulated": {"before": lc(res.simulated_before), "after": lc(res.simulated_after)},
+        "linear": {
+            "before": {
+                "spectral_radius": res.before.spectral_radius,
+                "overshoot": res.before.overshoot,
+                "settling_time": res.before.settling_time,
+            },
+            "after": {
+                "spectral_radius": res.after.spectral_radius,
+                "overshoot": res.after.overshoot,
+                "settling_time": res.after.settling_time,
+            },
+        },
+        "wall_time_s": res.wall_time_s,
+    }
+    table1 = (spec.paper or {}).get("table1", {})
+    if "L3" in table1:
+        from verification.tuning import evaluate_gains as tuning_eval
+        from verification.tuning import simulated_limit_cycle
+
+        l3 = DelayedOutputController.from_dict(prob.structure, table1["L3"]["gains"])
+        m3 = tuning_eval(prob.plant, l3)
+        s3 = simulated_limit_cycle(prob.plant, l3, step_amplitude=spec.verification.step)
+        out["paper_L3"] = {
+            "gains": l3.gains_dict(),
+            "predicted_M1": m3.M1,
+            "simulated": lc(s3),
+            "spectral_radius": m3.spectral_radius,
+            "overshoot": m3.overshoot,
+            "settling_time": m3.settling_time,
+        }
+    return out
+
+
+def tune_summary(result: dict) -> str:
+    lines = [f"readjusted gains ({result['status']}, {result['iterations']} iterations):"]
+    l3 = result.get("paper_L3", {}).get("gains", {})
+    for k, v in result["gains"].items():
+        lines.append(
+            f"  {k:<4}{result['initial_gains'][k]:>10.4g} -> {v:<10.4g}"
+            + (f"  paper L3 {l3[k]:.4g}" if l3 else "")
+        )
+    p, s = result["predicted_M1"], result["simulated"]
+    lines.append(f"  predicted M1: {p['before']:.3g} -> {p['after']:.3g}")
+    if s["before"] is not None:
+        lines.append(
+            f"  simulated amplitude: {s['before']['amplitude']:.3g} -> {s['after']['amplitude']:.3g}"
+        )
+    if l3:
+        q = result["paper_L3"]
+        lines.append(
+            f"  paper L3: predicted M1 {q['predicted_M1']:.3g}, simulated {q['simulated']['amplitude']:.3g}"
+        )
+    lines.append("  active constraints: " + (", ".join(result["active_constraints"]) or "none"))
+    return "\n".join(lines)
+
+
+ACTIONS = {"tune-limit-cycle": (tune_limit_cycle, tune_summary)}
