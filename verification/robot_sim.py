@@ -35,8 +35,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import linalg, signal
-from scipy.integrate import solve_ivp
+from scipy.integrate import BDF, Radau
 from scipy.interpolate import CubicSpline
+from scipy.optimize import brentq
 
 __all__ = [
     "Reference",
@@ -655,6 +656,83 @@ class _Loop:
         return evs
 
 
+_EPS = np.finfo(float).eps
+
+
+def _crossed(g_old: float, g_new: float, direction: int) -> bool:
+    """solve_ivp's rule: a sign change (or a touch of zero) in the event's direction."""
+    up = g_old <= 0 <= g_new
+    down = g_old >= 0 >= g_new
+    return up if direction > 0 else down if direction < 0 else up or down
+
+
+def _integrate_piece(loop, method_cls, t0, t1, y0, events, *, rtol, atol, h0, max_step, J0, on_step):
+    """Integrate ``loop.rhs`` on ``[t0, t1]`` until ``t1`` or the first terminal event.
+
+    Drives scipy's ``Radau``/``BDF`` stepper directly (rather than ``solve_ivp``) so that a restart
+    after a ZOH update keeps the step size and the Jacobian of the previous piece. Events are located
+    as ``solve_ivp`` does: sign change over an accepted step, then ``brentq`` on the step's dense
+    output. ``on_step(t_old, t_new, y_new, get_dense)`` records output.
+
+    Returns ``(status, t_end, y_end, fired, h_next, J, counts)``; status is ``"finished"``, ``"event"``
+    or ``"failed: <message>"``.
+    """
+    state = {"J0": J0, "nfd": 0}
+
+    def jac(t, y):
+        if state["J0"] is not None:  # reuse the previous piece's Jacobian for the first Newton solve
+            J, state["J0"] = state["J0"], None
+            return J
+        f0 = loop.rhs(t, y)
+        h = np.sqrt(_EPS) * np.maximum(np.abs(y), 1.0)
+        J = np.empty((y.size, y.size))
+        for j in range(y.size):
+            yj = y.copy()
+            yj[j] += h[j]
+            J[:, j] = (loop.rhs(t, yj) - f0) / h[j]
+        state["nfd"] += y.size + 1
+        return J
+
+    solver = method_cls(loop.rhs, t0, y0, t1, rtol=rtol, atol=atol, first_step=h0, max_step=max_step, jac=jac)
+    g_old = [ev(t0, y0) for ev, _ in events]
+    status, fired, t_end, y_end = "finished", [], t1, None
+    h_next = h0
+    while solver.status == "running":
+        t_old, h_before = solver.t, solver.h_abs
+        msg = solver.step()
+        if solver.status == "failed":
+            status, t_end, y_end = f"failed: {msg}", solver.t, solver.y.copy()
+            break
+        t_new, y_new = solver.t, solver.y
+        g_new = [ev(t_new, y_new) for ev, _ in events]
+        active = [i for i, (ev, d) in enumerate(events) if _crossed(g_old[i], g_new[i], d)]
+        dense = None
+        if active:
+            dense = solver.dense_output()
+            roots = {}
+            for i in active:
+                ev = events[i][0]
+                roots[i] = brentq(
+                    lambda s, ev=ev, d=dense: ev(s, d(s)), t_old, t_new, xtol=4 * _EPS, rtol=4 * _EPS
+                )
+            t_ev = min(roots.values())
+            fired = [i for i, r in roots.items() if r <= t_ev + 4 * _EPS * max(1.0, abs(t_ev))]
+            status, t_end, y_end = "event", t_ev, dense(t_ev)
+            on_step(t_old, t_ev, y_end, lambda d=dense: d)
+            h_next = max(h_before, t_ev - t_old)
+            break
+        on_step(t_old, t_new, y_new, solver.dense_output)
+        g_old = g_new
+        # a step clipped to t1 says nothing about the next step size; keep the one before it
+        h_next = h_before if solver.status == "finished" else solver.h_abs
+        y_end = y_new.copy()
+    if y_end is None:
+        y_end = solver.y.copy()
+        t_end = solver.t
+    counts = (solver.nfev + state["nfd"], solver.njev, solver.nlu)
+    return status, float(t_end), y_end, fired, h_next, getattr(solver, "J", None), counts
+
+
 def _divergence_event(loop, q_bound, qd_bound, error_bound):
     n = loop.n
 
@@ -813,7 +891,10 @@ def simulate_robot(
 
     stats = dict(
         solver=f"scipy.solve_ivp/{method}",
-        method_note="implicit stiff integrator, finite-difference Jacobian; event-driven stick/slip",
+        method_note=(
+            "implicit stiff stepper (scipy Radau/BDF) driven piecewise between ZOH updates and friction "
+            "events (sign change + brentq on dense output); finite-difference Jacobian reused across restarts"
+        ),
         success=True,
         message="completed",
         diverged=False,
@@ -861,7 +942,20 @@ def simulate_robot(
     ok = recheck(0.0, y, (qd == 0.0) & loop.has_friction, {})
     stats["n_events"] = 0
     first_step = None
+    J_cache, same_mode, zero_length = None, False, 0
+    solver_cls = {"Radau": Radau, "BDF": BDF}[method]
     div_event = _divergence_event(loop, q_bound, qd_bound, error_bound)
+
+    def on_step(t_old, t_new, y_new, get_dense):
+        nonlocal grid_pos
+        if grid is None:
+            record([t_new], y_new[:, None])
+            return
+        hi = int(np.searchsorted(grid, t_new, side="left"))
+        if hi > grid_pos:
+            record(grid[grid_pos:hi], get_dense()(grid[grid_pos:hi]))
+            grid_pos = hi
+
     pending = None
     t = 0.0
     done = not ok
@@ -872,50 +966,33 @@ def simulate_robot(
         loop.t_cap = np.nextafter(t_mark, -np.inf) if kind == "ref" else np.inf
         while t < t_mark and not done:
             evs = loop.events()
-            funcs = [e[0] for e in evs] + [div_event]
-            sol = solve_ivp(
-                loop.rhs,
-                (t, t_mark),
-                y,
-                method=method,
-                rtol=rtol,
-                atol=atol,
-                events=funcs,
-                dense_output=grid is not None,
-                first_step=None if first_step is None else min(first_step, t_mark - t),
-                max_step=max_step,
-            )
+            funcs = [(e[0], e[0].direction) for e in evs] + [(div_event, -1)]
+            h0 = None if first_step is None else min(first_step, t_mark - t)
+            J0 = J_cache if same_mode else None
+            status, t_end, y, fired, first_step, J_cache, counts = _integrate_piece(
+                loop, solver_cls, t, t_mark, y, funcs, rtol=rtol, atol=atol, h0=h0, max_step=max_step,
+                J0=J0, on_step=on_step,
+            )  # fmt: skip
             stats["n_segments"] += 1
-            for key in ("nfev", "njev", "nlu"):
-                stats[key] += int(getattr(sol, key))
-            if sol.t.size >= 2:
-                first_step = max(sol.t[-1] - sol.t[-2], 1e-12)
-            t_end = float(sol.t[-1])
-            fired = []
-            if sol.status == 1:
-                tol = 1e-12 * max(1.0, abs(t_end))
-                fired = [i for i, te in enumerate(sol.t_events) if te.size and abs(te[-1] - t_end) <= tol]
-            if sol.status == -1:
-                stats.update(success=False, message=f"solver failed: {sol.message}", diverged=True)
+            for key, c in zip(("nfev", "njev", "nlu"), counts, strict=True):
+                stats[key] += int(c)
+            if status.startswith("failed"):
+                stats.update(success=False, message=f"solver {status}", diverged=True)
                 stats.update(t_diverged=t_end, diverged_reason="solver failure")
                 done = True
             elif len(funcs) - 1 in fired:
                 stats.update(diverged=True, t_diverged=t_end, message="diverged: bound reached")
                 stats["diverged_reason"] = "bound on |q|, |qd| or tracking error reached"
                 done = True
-            final = done or (sol.status == 0 and t_mark >= t_final)
-            # left limits (old mode) up to t_end; grid points on [t, t_end), or [t, t_end] at the end
-            if grid is None:
-                record(sol.t[1:], sol.y[:, 1:])
-            else:
-                hi = int(np.searchsorted(grid, t_end, side="right" if final else "left"))
-                if hi > grid_pos:
-                    record(grid[grid_pos:hi], sol.sol(grid[grid_pos:hi]))
-                    grid_pos = hi
-            y = sol.y[:, -1].copy()
+            zero_length = zero_length + 1 if t_end <= t else 0
             t = t_end
-            if done or sol.status == 0:
+            if done or status == "finished":
                 break
+            if zero_length > 50:
+                stats.update(success=False, message=f"friction mode switches without progress at t={t:.9g}")
+                done = True
+                break
+            same_mode = False
             zero_vel = (loop.mode == _STUCK) & loop.has_friction
             breaking = {}
             for i in fired:
@@ -963,6 +1040,9 @@ def simulate_robot(
             break
         if grid is None:
             record([t], y[:, None])
+        same_mode = True
+    if grid is not None and (grid_pos < len(grid) and grid[grid_pos] <= t * (1 + 1e-12) or done):
+        record([t], y[:, None])  # t_final itself, or the point where the run stopped
     sig = list(zip(*rec_sig, strict=True)) if rec_sig else [[]] * 8
     ys = np.array(rec_y)
     stats["wall_time_s"] = time.perf_counter() - wall0
