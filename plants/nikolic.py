@@ -152,10 +152,29 @@ def _dynamics_functions(p: RzRyRyParameters):
     G = ca.gradient(V, q)
     h = ca.jtimes(H @ qd, q, qd) - ca.gradient(T, q) + G
     return (
-        ca.Function("H", [q], [H]),
-        ca.Function("h", [q, qd], [h]),
-        ca.Function("G", [q], [G]),
+        _Fast(ca.Function("H", [q], [ca.densify(H)])),
+        _Fast(ca.Function("h", [q, qd], [h])),
+        _Fast(ca.Function("G", [q], [G])),
     )
+
+
+class _Fast:
+    """A CasADi function evaluated through preallocated buffers (≈10x less call overhead)."""
+
+    def __init__(self, f):
+        self._buf, self._eval = f.buffer()
+        self._args = [np.zeros(f.size_in(i)[0] * f.size_in(i)[1]) for i in range(f.n_in())]
+        self._shape = f.size_out(0)
+        self._res = np.zeros(self._shape[0] * self._shape[1])
+        for i, a in enumerate(self._args):
+            self._buf.set_arg(i, memoryview(a))
+        self._buf.set_res(0, memoryview(self._res))
+
+    def __call__(self, *args):
+        for a, v in zip(self._args, args, strict=True):
+            a[:] = v
+        self._eval()
+        return self._res.reshape(self._shape, order="F").copy()
 
 
 @dataclass(frozen=True)
@@ -208,11 +227,11 @@ class NikolicRobot:
 
     def link_inertia(self, q) -> np.ndarray:
         """``H(θ)`` of eq (4) on the joint side, links and load only, kg·m²."""
-        return np.array(_dynamics_functions(self.params)[0](np.asarray(q, float)))
+        return _dynamics_functions(self.params)[0](q)
 
     def gravity(self, q) -> np.ndarray:
         """``G(θ)`` of eq (4), N·m (joint side)."""
-        return np.array(_dynamics_functions(self.params)[2](np.asarray(q, float))).ravel()
+        return _dynamics_functions(self.params)[2](q).ravel()
 
     def rotor_inertia(self) -> np.ndarray:
         return np.array([self.params.N**2 * m.J_a for m in self.motors])
@@ -228,7 +247,7 @@ class NikolicRobot:
     def bias_torque(self, q, qd) -> np.ndarray:
         """Coriolis/centrifugal + gravity + viscous (bearing, rotor, back-emf) torques, N·m."""
         qd = np.asarray(qd, float)
-        h = np.array(_dynamics_functions(self.params)[1](np.asarray(q, float), qd)).ravel()
+        h = _dynamics_functions(self.params)[1](q, qd).ravel()
         return h + self.viscous() * qd
 
     def torque_limit(self) -> np.ndarray:

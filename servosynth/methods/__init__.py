@@ -19,6 +19,7 @@ import importlib
 _MODULES = {
     "delayed_output_lq": "servosynth.methods.delayed_output",
     "robust_deterministic": "servosynth.methods.robust_deterministic",
+    "pid_pdf": "servosynth.methods.pid_pdf",
 }
 
 
