@@ -431,10 +431,12 @@ def stabilizing_starts(
     if initial is not None and loop.spectral_radius(initial) < rmax:
         starts.append(np.asarray(initial, float))
     centres = []
-    for _ in range(max(2, n)):
+    for attempt in range(max(4, 2 * n)):
+        # the first attempts start near K = 0, where a small gain is a safe perturbation
+        scale = 0.1 if attempt < 2 else 2.0
         r = minimize(
             lambda k: loop.spectral_radius(k),
-            rng.normal(0.0, 2.0, p),
+            rng.normal(0.0, scale, p),
             method="Nelder-Mead",
             options={"maxiter": 4000, "xatol": 1e-6, "fatol": 1e-9},
         )
