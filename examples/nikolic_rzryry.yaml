@@ -22,6 +22,9 @@ method:
   gripper: true        # design joint 4 (gripper) for the PDF as in Table 2
   sinusoid: {amplitude: 0.2617993877991494, omega: 6.283185307179586, t_final: 3.0}
   t_final: 15.0        # s, coupled step simulations
+  nlp_cross_check: true          # K_I also as a CasADi/IPOPT NLP on the single joint
+  coupled_K_I: true              # then K_I of joints 1-3 by bisection on the coupled robot's step
+  coupled_K_I_with_gripper: true # on the robot with segment 4 and the load at its tip (Table 2 setting)
 requirements:
   overshoot: 0.001
 paper:

@@ -97,3 +97,28 @@ def test_app_layer_json_contract(tmp_path):
     assert res["gains"]["joint1.pdf.K_D1"] == pytest.approx(PAPER["pdf"]["K_D1"][0], rel=0.02)
     json.dumps(res)  # serialisable
     assert "joint1" in pid_pdf.summary(res)
+
+
+@pytest.mark.slow
+def test_coupled_K_I_explains_lower_paper_values_for_joints_2_and_3():
+    """Single-joint K_I for joints 2, 3 is ~2x Table 2; on the coupled robot with the gripper it drops."""
+    from synthesis.pid_pdf import design_joint
+    from verification.nikolic import coupled_K_I_sweep, pdf_servos
+
+    rg = nikolic_robot(gripper=True)
+    q0 = np.zeros(4)
+    q1 = np.r_[np.full(3, M["step"]), 0.0]
+    single = [design_joint(rg.joint_model(i, [q0, q1])).pdf for i in range(4)]
+    # joints 1-3 designed on the three-segment robot, as Table 2's K_D2 are
+    r3 = nikolic_robot()
+    single[:3] = [design_joint(r3.joint_model(i, [q0[:3], q1[:3]])).pdf for i in range(3)]
+    K0 = np.array([d.K_I for d in single])
+    s = pdf_servos(rg, K0, [d.K_D1 for d in single], [d.K_D2 for d in single], q0)
+    _, log = coupled_K_I_sweep(rg, s, q0, q1, 8.0, [0, 1, 2], TOL, 1.5, rtol=2e-2)
+    K = np.array([e["K_I"] for e in log])
+    paper = np.array(PAPER["pdf"]["K_I"][:3], float)
+    assert log[1]["limit"] == "saturation"  # gravity holding torque at the target pose
+    for i in (1, 2):
+        assert K[i] < 0.7 * K0[i]
+        assert abs(K[i] - paper[i]) < abs(K0[i] - paper[i]) / 3
+    assert K[0] == pytest.approx(paper[0], rel=PAPER["tolerances"]["pdf_K_I_joints_1_4"])

@@ -155,10 +155,16 @@ def largest_K_I_coupled(
     overshoot_tol: float = 1e-3,
     K_hi: float = 1e4,
     rtol: float = 1e-2,
+    torque: str = "command",
+    all_joints: bool = False,
+    K_lo: float = 0.0,
 ) -> tuple[float, str, int, float]:
     """Bisection for the largest K_I of ``joint`` (others fixed) with no overshoot and no saturation.
 
-    Saturation is judged on the servo's command with the limit lifted (so the measure is monotone).
+    Saturation is judged with the limit lifted (so the measure is monotone) on the command's stall
+    torque (``torque="command"``) or on the electromagnetic torque ``τ/N - b N q̇``
+    (``"electromagnetic"``, larger while braking). With ``all_joints`` every joint must stay aperiodic
+    and unsaturated, not only ``joint``; ``K_lo`` is a K_I known to be admissible.
     Returns (K_I, limiting condition, simulations, seconds).
     """
     t0 = time.perf_counter()
@@ -170,9 +176,11 @@ def largest_K_I_coupled(
         _, m = simulate_step(
             robot, s, q0, q1, t_final, saturate=False, output_dt=t_final / 1500, rtol=1e-6, atol=1e-8
         )
-        return m.overshoot[joint] <= overshoot_tol, m.peak_torque_ratio[joint] <= 1.0
+        peak = m.peak_torque_ratio if torque == "command" else m.peak_motor_torque_ratio
+        sel = slice(None) if all_joints else joint
+        return bool(np.all(m.overshoot[sel] <= overshoot_tol)), bool(np.all(peak[sel] <= 1.0))
 
-    lo, hi, it = 0.0, K_hi, 0
+    lo, hi, it = K_lo, K_hi, 0
     while hi - lo > rtol * hi:
         mid = 0.5 * (lo + hi)
         ok = check(mid)
@@ -283,23 +291,59 @@ def coupled_K_I_sweep(
     t_final: float,
     joints=None,
     overshoot_tol: float = 1e-3,
-    K_hi_factor: float = 2.0,
+    K_hi_factor: float = 1.5,
     rtol: float = 1e-2,
 ) -> tuple[JointServos, list[dict]]:
-    """One Gauss-Seidel sweep: each joint's largest K_I on the coupled step, the others at their latest K_I.
+    """Raise each joint's K_I in turn to the largest value keeping *every* joint aperiodic and unsaturated.
 
-    The bisection for joint ``j`` runs on ``[0, K_hi_factor · K_I_j]``.
+    Starts from ``servos.K_I`` scaled down by halving until the coupled step is admissible, then one
+    Gauss-Seidel sweep; each bisection for joint ``j`` runs on ``[current, K_hi_factor · servos.K_I_j]``,
+    so the result is admissible by construction (it depends on the joint order).
     """
-    joints = range(robot.n_joints) if joints is None else joints
+    joints = list(range(robot.n_joints) if joints is None else joints)
+    start = servos.K_I.copy()
     log = []
+
+    def with_K(K_I):
+        return JointServos(**{**servos.__dict__, "K_I": K_I})
+
+    def admissible(s):
+        _, m = simulate_step(
+            robot, s, q0, q1, t_final, saturate=False, output_dt=t_final / 1500, rtol=1e-6, atol=1e-8
+        )
+        return bool(np.all(m.overshoot <= overshoot_tol) and np.all(m.peak_torque_ratio <= 1.0))
+
+    scale = 1.0
+    while not admissible(with_K(np.where(np.isin(np.arange(len(start)), joints), scale, 1.0) * start)):
+        scale *= 0.5
+        if scale < 1e-3:
+            raise ValueError("no admissible K_I on the coupled robot")
+    cur = with_K(np.where(np.isin(np.arange(len(start)), joints), scale, 1.0) * start)
     for j in joints:
         K, limit, n, sec = largest_K_I_coupled(
-            robot, servos, j, q0, q1, t_final, overshoot_tol, K_hi_factor * servos.K_I[j], rtol
+            robot,
+            cur,
+            j,
+            q0,
+            q1,
+            t_final,
+            overshoot_tol,
+            K_hi_factor * start[j],
+            rtol,
+            all_joints=True,
+            K_lo=cur.K_I[j],
         )
-        K_I = servos.K_I.copy()
+        K_I = cur.K_I.copy()
         K_I[j] = K
-        servos = JointServos(**{**servos.__dict__, "K_I": K_I})
+        cur = with_K(K_I)
         log.append(
-            {"joint": robot.joint_names[j], "K_I": K, "limit": limit, "simulations": n, "seconds": sec}
+            {
+                "joint": robot.joint_names[j],
+                "K_I": K,
+                "limit": limit,
+                "simulations": n,
+                "seconds": sec,
+                "start_scale": scale,
+            }
         )
-    return servos, log
+    return cur, log

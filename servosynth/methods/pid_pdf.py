@@ -75,6 +75,9 @@ class MethodSpec(StrictModel):
     gripper: bool = Field(True, description="also design joint 4 (gripper segment) for PDF")
     sinusoid: SinusoidSpec = Field(default_factory=SinusoidSpec)
     t_final: float = Field(15.0, gt=0, description="coupled step simulations, s")
+    coupled_K_I_with_gripper: bool = Field(
+        True, description="run that sweep on the robot with the gripper segment (the Table 2 setting)"
+    )
     nlp_cross_check: bool = Field(True, description="also solve the K_I problem as a CasADi NLP")
     coupled_K_I: bool = Field(
         True, description="refine K_I of joints 1-3 by bisection on the coupled robot's step (one sweep)"
@@ -131,15 +134,6 @@ def synth(spec) -> dict:
             j, d.pdf.K_D1, d.pdf.K_D2, m.schedule_steps, d.pdf.K_I, m.overshoot_tol, m.K_theta
         )
         timings[f"{j.name}.K_I_schedule"] = sched.seconds
-        lin = {}
-        for tag, J in (("J_ef_max", j.J_ef_max), ("J_ef_min", j.J_ef_min)):
-            rp = pid_step(j, d.pid.K_P, d.pid.K_I, d.pid.K_D, m.step, J, m.K_theta)
-            rf = pdf_step(j, d.pdf.K_I, d.pdf.K_D1, d.pdf.K_D2, m.step, J, m.K_theta)
-            lin[tag] = {
-                "pid": {"overshoot": rp.overshoot, "settling_time_s": rp.settling_time()},
-                "pdf": {"overshoot": rf.overshoot, "settling_time_s": rf.settling_time()},
-            }
-            worst_re = max(worst_re, float(d.pid.poles(j, J).real.max()))
         for name, v in (("K_P", d.pid.K_P), ("K_I", d.pid.K_I), ("K_D", d.pid.K_D)):
             gains[f"{j.name}.pid.{name}"] = v
         gains[f"{j.name}.pid.omega_n"] = d.pid.omega_n
@@ -171,7 +165,6 @@ def synth(spec) -> dict:
                     "fixed_K_I_overshoot": sched.fixed_overshoot.tolist(),
                     "scheduled_overshoot": sched.scheduled_overshoot.tolist(),
                 },
-                "single_joint_linear": lin,
             }
         )
         rows.append(j)
@@ -179,28 +172,46 @@ def synth(spec) -> dict:
         from verification.nikolic import coupled_K_I_sweep, pdf_servos
 
         t0 = time.perf_counter()
-        robot = spec.plant.build()
-        q0 = np.asarray(spec.plant.start_pose, float)
-        n = robot.n_joints
+        use = out_joints if m.coupled_K_I_with_gripper else out_joints[:3]
+        robot = spec.plant.build(gripper=len(use) == 4)
+        q0 = np.zeros(robot.n_joints)
+        q0[:3] = spec.plant.start_pose
+        q1 = q0.copy()
+        q1[:3] += m.step  # the gripper joint holds still
         servos = pdf_servos(
             robot,
-            [o["pdf"]["K_I"] for o in out_joints[:n]],
-            [o["pdf"]["K_D1"] for o in out_joints[:n]],
-            [o["pdf"]["K_D2"] for o in out_joints[:n]],
+            [o["pdf"]["K_I"] for o in use],
+            [o["pdf"]["K_D1"] for o in use],
+            [o["pdf"]["K_D2"] for o in use],
             q0,
             m.K_theta,
             m.gravity_feedforward,
         )
-        _, log = coupled_K_I_sweep(robot, servos, q0, q0 + m.step, m.t_final, None, m.overshoot_tol, 1.5)
-        for o, entry in zip(out_joints[:n], log, strict=True):
+        try:
+            _, log = coupled_K_I_sweep(robot, servos, q0, q1, m.t_final, [0, 1, 2], m.overshoot_tol, 1.5)
+        except ValueError as exc:
+            raise DesignFailure(str(exc)) from None
+        for o, entry in zip(out_joints[:3], log, strict=True):
             o["pdf_single_joint_K_I"] = o["pdf"]["K_I"]
             o["pdf"]["K_I"] = entry["K_I"]
             o["pdf_K_I_limit"] = f"{entry['limit']} (coupled robot)"
             gains[f"{o['name']}.pdf.K_I"] = entry["K_I"]
         timings["pdf_K_I_coupled_sweep"] = time.perf_counter() - t0
     for j, o in zip(rows, out_joints, strict=True):
-        for J in (j.J_ef_max, j.J_ef_min):
-            worst_re = max(worst_re, float(np.roots(_pdf_char(j, o["pdf"], J, m.K_theta)).real.max()))
+        lin = {}
+        p, f = o["pid"], o["pdf"]
+        for tag, J in (("J_ef_max", j.J_ef_max), ("J_ef_min", j.J_ef_min)):
+            rp = pid_step(j, p["K_P"], p["K_I"], p["K_D"], m.step, J, m.K_theta)
+            rf = pdf_step(j, f["K_I"], f["K_D1"], f["K_D2"], m.step, J, m.K_theta)
+            lin[tag] = {
+                "pid": {"overshoot": rp.overshoot, "settling_time_s": rp.settling_time()},
+                "pdf": {"overshoot": rf.overshoot, "settling_time_s": rf.settling_time()},
+            }
+            s = j.gain * m.K_theta
+            pid_poles = np.roots([J, j.B_ef + j.b + s * p["K_D"], s * p["K_P"], s * p["K_I"]])
+            worst_re = max(worst_re, float(pid_poles.real.max()))
+            worst_re = max(worst_re, float(np.roots(_pdf_char(j, f, J, m.K_theta)).real.max()))
+        o["single_joint_linear"] = lin
     req = {}
     if spec.requirements.overshoot is not None:
         worst = max(
