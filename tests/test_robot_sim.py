@@ -95,6 +95,21 @@ class PD:
         return self.kp * (ref[0] - q) + self.kd * (ref[1] - qd)
 
 
+class PID:
+    """Continuous PID, state = integral of the position error."""
+
+    n_states = 2
+
+    def __init__(self, kp, ki, kd):
+        self.kp, self.ki, self.kd = (np.asarray(x, float) for x in (kp, ki, kd))
+
+    def derivative(self, t, xc, q, qd, ref):
+        return ref[0] - q
+
+    def output(self, t, xc, q, qd, ref):
+        return self.kp * (ref[0] - q) + self.ki * xc + self.kd * (ref[1] - qd)
+
+
 class SampledPID:
     """Digital PID with a forward-Euler error integrator (state = integral of the error)."""
 
@@ -157,22 +172,55 @@ def test_saturated_command_with_sliding_friction_matches_analytic():
     assert sol.stats["n_stick_intervals"] == 0
 
 
-def test_two_link_pd_matches_dop853_reference():
+def test_two_link_pid_matches_dop853_reference():
     arm = Arm(g=9.81)
-    ctrl = PD([100.0, 50.0], [20.0, 10.0])
+    ctrl = PID([100.0, 50.0], [30.0, 20.0], [20.0, 10.0])
     sol = simulate_robot(arm, ctrl, PICK, 5.0, output_dt=0.01, rtol=1e-10, atol=1e-12)
 
-    def tau(t, q, qd):
-        return ctrl.output(t, None, q, qd, PICK(t))
+    def f(t, x):
+        q, qd, xc = x[:2], x[2:4], x[4:]
+        r = PICK(t)
+        tau = ctrl.output(t, xc, q, qd, r)
+        qdd = np.linalg.solve(arm.mass_matrix(q), tau - arm.bias_torque(q, qd))
+        return np.concatenate([qd, qdd, ctrl.derivative(t, xc, q, qd, r)])
 
-    ref = solve_ivp(arm_rhs(arm, tau), (0, 5.0), np.zeros(4), method="DOP853", rtol=1e-12, atol=1e-14,
-                    t_eval=sol.t, max_step=0.01)  # fmt: skip
+    ref = solve_ivp(f, (0, 5.0), np.zeros(6), method="DOP853", rtol=1e-12, atol=1e-14, t_eval=sol.t)
     err_q = np.max(np.abs(sol.q - ref.y[:2].T))
-    err_qd = np.max(np.abs(sol.qd - ref.y[2:].T))
+    err_qd = np.max(np.abs(sol.qd - ref.y[2:4].T))
     assert err_q < 1e-7 and err_qd < 1e-6, (err_q, err_qd)
     # default tolerances are still close
     sol8 = simulate_robot(arm, ctrl, PICK, 5.0, output_dt=0.01)
     assert np.max(np.abs(sol8.q - ref.y[:2].T)) < 1e-6
+
+
+def test_coupled_torque_saturation_matches_dop853_reference():
+    arm = Arm(g=9.81)
+    ctrl = PD([400.0, 200.0], [40.0, 20.0])
+    lim = np.array([6.0, 2.0])
+    ref = step_reference([0.0, 0.0], [1.0, -0.8])
+    sol = simulate_robot(arm, ctrl, ref, 1.5, q0=[0.0, 0.0], torque_limit=lim, output_dt=0.01)
+
+    def tau(t, q, qd):
+        return np.clip(ctrl.output(t, None, q, qd, ref(t)), -lim, lim)
+
+    r = solve_ivp(
+        arm_rhs(arm, tau), (0, 2.0), np.zeros(4), method="DOP853", rtol=1e-13, atol=1e-15, t_eval=sol.t
+    )
+    assert np.max(np.abs(sol.q - r.y[:2].T)) < 1e-8
+    assert np.all(np.abs(sol.tau) <= lim) and np.any(np.abs(sol.tau[:, 1]) == lim[1])
+
+
+def test_payload_schedule_and_disturbance_match_analytic():
+    b, tau0, d0, t_s = 0.5, 1.0, 0.5, 1.0
+    light, heavy = Mass(2.0, b), Mass(4.0, b)
+    sol = simulate_robot(light, Torque(lambda t: [tau0]), step_reference([0.0], [0.0]), 3.0, output_dt=0.01,
+                         robot_schedule=[(t_s, heavy)], disturbance=lambda t: [d0])  # fmt: skip
+    a = (tau0 + d0) / b
+    t = sol.t
+    v1 = a * (1 - np.exp(-b * t_s / 2.0))
+    qd = np.where(t <= t_s, a * (1 - np.exp(-b * t / 2.0)), a + (v1 - a) * np.exp(-b * (t - t_s) / 4.0))
+    np.testing.assert_allclose(sol.qd[:, 0], qd, atol=1e-9)
+    np.testing.assert_allclose(sol.tau[:, 0], tau0 + d0)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -391,6 +439,31 @@ def test_sampled_controller_with_zoh_and_delay_matches_a_hand_written_loop(delay
     assert np.max(np.abs(sol.q - qs)) < 1e-8
     # commands are held: within one sample the recorded u is constant
     assert sol.stats["n_segments"] >= n_samples
+
+
+class Staircase:
+    """Sampled command ``u_k = step * k``."""
+
+    def __init__(self, T, step):
+        self.T, self.step_size = T, step
+
+    def initial_state(self):
+        return 0
+
+    def step(self, k, q, qd, ref):
+        return np.array([self.step_size * k]), k + 1
+
+
+def test_stuck_joint_breaks_away_at_the_zoh_instant_that_exceeds_the_level():
+    # u_k = 0.3 k applied at kT + delay: the first command above the 1 N·m level is u_4 = 1.2, at 4T + d
+    m, c, T, d = 1.0, 1.0, 0.01, 0.004
+    sol = simulate_robot(Mass(m, 0.0, c), Staircase(T, 0.3), step_reference([0.0], [0.0]), 0.06,
+                         computational_delay=d)  # fmt: skip
+    t_break = sol.t[np.flatnonzero(~sol.stuck[:, 0])[0]]
+    assert t_break == pytest.approx(4 * T + d, abs=1e-12)
+    assert np.all(sol.qd[sol.t < 4 * T + d, 0] == 0.0)
+    i = np.flatnonzero(np.isclose(sol.t, 5 * T + d))[0]  # first row at the next update (left limit)
+    assert sol.qd[i, 0] == pytest.approx((1.2 - c) / m * T, rel=1e-9)
 
 
 # ----------------------------------------------------------------------------------------------
