@@ -1,12 +1,14 @@
 """Simulation of multi-joint nonlinear robots: rigid-body dynamics, sticking Coulomb friction, stiff
 parasitic actuator/sensor blocks, torque saturation, continuous or sampled (ZOH + delay) controllers.
 
-Integrator: ``scipy.integrate.solve_ivp`` with an implicit stiff method (Radau IIA order 5 by default,
-or BDF), Jacobian estimated by the solver's finite differences. Coulomb friction is an exact hybrid
+Integrator: scipy's implicit stiff steppers ``scipy.integrate.Radau`` (Radau IIA, order 5, default) or
+``BDF``, driven piece by piece between ZOH updates and friction events, with a finite-difference Jacobian
+that is reused across restarts (CasADi is not used). Coulomb friction is an exact hybrid
 model, not a smoothing: every joint is either *sliding* (friction ``level * sign`` with the sign fixed
 for the mode, so the right-hand side is smooth) or *stuck* (``qd_j = qdd_j = 0`` exactly, friction
-torque equal to whatever holds it). Mode switches are terminal events of ``solve_ivp``; the integration
-restarts in the new mode:
+torque equal to whatever holds it). Mode switches are terminal events, located as ``solve_ivp`` does
+(sign change over a step, ``brentq`` on the step's dense output); the integration restarts in the new
+mode:
 
 * a sliding joint whose velocity crosses zero is checked for sticking;
 * a stuck joint breaks away when the holding torque, computed from the constrained dynamics
@@ -387,7 +389,7 @@ class RobotSolution:
     ref, ref_qd : desired position and velocity.
     friction : N·m, Coulomb friction torque acting (``M qdd = tau - bias - friction``).
     stuck : bool, joint stuck by friction.
-    stats : solver (``"scipy.solve_ivp/Radau"``), method_note, success, message, diverged, t_diverged,
+    stats : solver (``"scipy.integrate.Radau"``), method_note, success, message, diverged, t_diverged,
         diverged_reason, n_events (friction mode switches), n_stick_intervals, n_segments, nfev, njev,
         nlu, wall_time_s.
     """
@@ -821,7 +823,7 @@ def simulate_robot(
         (rad), ``max|qd| = qd_bound`` (rad/s) or, if given, ``max|q_d - q| = error_bound`` (rad),
         located by event root-finding; solver failure also counts as divergence.
     method : {"Radau", "BDF"}
-        Implicit ``solve_ivp`` method.
+        Implicit stepper. Radau restarts better (BDF drops to order 1 at every restart).
     max_step : float
         Largest solver step, s.
     max_events : int
@@ -892,7 +894,7 @@ def simulate_robot(
             loop.set_robot(r, levels_of(r))
 
     stats = dict(
-        solver=f"scipy.solve_ivp/{method}",
+        solver=f"scipy.integrate.{method}",
         method_note=(
             "implicit stiff stepper (scipy Radau/BDF) driven piecewise between ZOH updates and friction "
             "events (sign change + brentq on dense output); finite-difference Jacobian reused across restarts"
