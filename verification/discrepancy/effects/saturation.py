@@ -1,0 +1,30 @@
+"""Actuator saturation: command limit |u| <= saturation, input units.
+
+Bounds: 5 % to 100 % of the run's peak command (a limit above the peak changes nothing, so the upper
+bound is the no-effect value).
+"""
+
+from __future__ import annotations
+
+from verification.discrepancy.effects import Candidate, Context
+
+NAME = "saturation"
+
+
+def candidates(ctx: Context) -> list[Candidate]:
+    nominal = ctx.model.loop.get("saturation")
+    hi = ctx.u_peak if nominal is None else min(float(nominal), ctx.u_peak)
+    if hi <= 0:
+        return []
+    return [
+        Candidate(
+            NAME,
+            "saturation",
+            "input units",
+            (0.05 * hi, hi),
+            hi,
+            lambda m, v: m.with_loop(saturation=float(v)),
+            "actuator",
+            log=True,
+        )
+    ]
