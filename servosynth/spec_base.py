@@ -35,6 +35,12 @@ class VerificationSpec(StrictModel):
     quantization: float | None = Field(None, gt=0, description="DAC step, input units")
     computational_delay: float = Field(0.0, ge=0, description="delay from sample to command, s")
     sensor_lag: float | None = Field(None, gt=0, description="first-order sensor time constant, s")
+    dead_zone: float | None = Field(
+        None, ge=0, description="command dead band half-width, input units (used by diagnose)"
+    )
+    backlash: float | None = Field(
+        None, ge=0, description="play width between command and actuator, input units (diagnose)"
+    )
     friction: bool = Field(True, description="simulate the plant's Coulomb friction")
     tail_fraction: float = Field(0.3, gt=0, le=1, description="tail of the run checked for a limit cycle")
 
