@@ -158,6 +158,7 @@ class _Mode:
     stuck_mask: np.ndarray
     stuck_levels: np.ndarray
     grids: dict = field(default_factory=dict)
+    taylors: dict = field(default_factory=dict)
 
     def __post_init__(self):
         self.n_ev = self.Phi.shape[0]
@@ -248,7 +249,8 @@ class _Hybrid:
         )
 
     def grid(self, mode: _Mode, L: float):
-        """``(n_sub, h, [I; E(h); E(2h); ...; E(n_sub h)], E(L))`` for an interval of length ``L``."""
+        """``(n_sub, h, [I; E(h); ...; E(n_sub h)], E(L), W)`` for an interval of length ``L``;
+        ``W`` stacks ``[Phi; Phi M] E(k h)``: all event values and slopes on the grid at once."""
         g = mode.grids.get(L)
         if g is None:
             n_sub = max(1, int(np.ceil(L / self.h_max - 1e-9))) if mode.n_ev else 1
@@ -258,8 +260,16 @@ class _Hybrid:
             blocks = [np.eye(self.N), E]
             for _ in range(n_sub - 1):
                 blocks.append(E @ blocks[-1])
-            g = mode.grids[L] = (n_sub, h, np.vstack(blocks), blocks[-1], _taylor_stack(mode.M, h))
+            PP = mode.PhiPhiM_T.T
+            W = np.vstack([PP @ b for b in blocks])
+            g = mode.grids[L] = (n_sub, h, np.vstack(blocks), blocks[-1], W)
         return g
+
+    def taylor(self, mode: _Mode, h: float) -> np.ndarray:
+        ts = mode.taylors.get(h)
+        if ts is None:
+            ts = mode.taylors[h] = _taylor_stack(mode.M, h)
+        return ts
 
     # ---- consistency
     def consistent_violation(self, key, z) -> float:
@@ -442,16 +452,15 @@ class _Run:
             return g[3] @ z, mode
         pos = 0
         while True:
-            n_sub, hstep, stack = g[0], g[1], g[2]
-            m = n_sub - pos
-            Z = (stack[: (m + 1) * N] @ z).reshape(m + 1, N)  # row 0 is z itself
-            GD = Z @ mode.PhiPhiM_T
+            n_sub, hstep, stack, EL, W = g
             ne = mode.n_ev
+            m = n_sub - pos
+            GD = (W[: (m + 1) * 2 * ne] @ z).reshape(m + 1, 2 * ne)  # row 0 at z itself
             Gb = GD[1:, :ne]
             D = GD[:, ne:]
             dip = (D[:-1] < 0) & (D[1:] > 0)
-            if (Gb > 0).all() and not dip.any():  # the common case: nothing near an event
-                z = Z[-1].copy()
+            if Gb.min() > 0 and not dip.any():  # the common case: nothing near an event
+                z = EL @ z if pos == 0 else stack[m * N : (m + 1) * N] @ z
                 break
             Ga, Da, Db = GD[:-1, :ne], D[:-1], D[1:]
             # sign change, or a dip between two positive values that the tangents say may cross 0
@@ -459,17 +468,14 @@ class _Run:
             flag |= dip & (np.minimum(Ga + Da * hstep, Gb - Db * hstep) < 0)
             rows = flag.any(axis=1)
             if not rows.any():
-                z = Z[-1].copy()
+                z = stack[m * N : (m + 1) * N] @ z
                 break
             i = int(np.argmax(rows))
-            z, mode = self._fine(Z[i].copy(), mode, t0 + (pos + i) * hstep, hstep)
+            z, mode = self._fine(stack[i * N : (i + 1) * N] @ z, mode, t0 + (pos + i) * hstep, hstep)
             pos += i + 1
             if pos >= n_sub:
                 break
             g = mode.grids.get(L) or hyb.grid(mode, L)
-            if not mode.n_ev:
-                z = g[2][(n_sub - pos) * N : (n_sub - pos + 1) * N] @ z
-                break
         if mode.stuck:
             z[hyb.vidx[list(mode.stuck)]] = 0.0
         return z, mode
@@ -483,7 +489,9 @@ class _Run:
             if guard > 10000:
                 raise RuntimeError(f"friction events accumulate (Zeno) near t = {ta + done:.6g} s")
             rem = L - done
-            TS = (mode.grids.get(L) or self.h.grid(mode, L))[4]
+            TS = mode.taylors.get(L)
+            if TS is None:
+                TS = self.h.taylor(mode, L)
             V = (TS @ z).reshape(-1, N)
             V *= ((rem / L) ** np.arange(V.shape[0]))[:, None]
             if not mode.n_ev:

@@ -1,0 +1,1 @@
+"""Benchmarks (timings go here, never in tests)."""

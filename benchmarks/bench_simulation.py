@@ -1,0 +1,146 @@
+"""Speed and accuracy of the sampled-data friction simulator against python-control, and a
+1000-run Monte-Carlo over load inertia and friction levels.
+
+Kim flexible joint, paper gains L1 (eq (11)), 0.2 V step, Coulomb friction on. The tight reference
+is our event-located solve_ivp strategy (DOP853, rtol 1e-11, atol 1e-14). python-control is used
+as its users would: ``control.nlsys`` plant with ``-F sign(v)`` friction (it cannot stick) and
+the digital controller in a sample loop over ``input_output_response`` with ``max_step`` 1 ms.
+That loop is slow (minutes for 30 s), so it runs over the first ``pc_horizon`` seconds, which hold
+the breakaway/stick transient; our simulator is timed over the same horizon for the ratio, and over
+30 s on its own. Last printed line: JSON with ``ratio_vs_python_control``, ``monte_carlo_1000_s``
+and ``max_abs_error`` (ours vs the reference over 30 s, volts).
+
+Run: ``python -m benchmarks.bench_simulation`` (about 1-2 minutes on 2 cores).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from plants import kim_flexible_joint
+from synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
+from verification.checks import detect_limit_cycle
+from verification.references import Step
+from verification.simulate import Stiff, simulate
+
+T = 0.05
+L1 = [2.83, 1.21, -0.045, 0.27, 8.84, 8.67]  # eq (11); the example YAML holds the same values
+STEP = 0.2
+
+
+def _controller():
+    return DelayedOutputController(DelayedOutputStructure(T, h=2, n_delays=3, n_integrators=2), L1)
+
+
+def _best_time(fn, repeat):
+    ts = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts)), out
+
+
+def python_control_loop(plant, ctrl, t_final, smooth_eps=None, method="RK45", max_step=1e-3):
+    """The Kim loop as a python-control user writes it: nlsys plant + digital controller loop."""
+    import control as ct
+
+    A, B = plant.A, plant.B[:, 0]
+    fr = plant.friction
+    sgn = np.sign if smooth_eps is None else (lambda v: np.tanh(v / smooth_eps))
+
+    def upd(t, x, u, params):
+        dx = A @ x + B * u[0]
+        for e in fr:
+            dx = dx - e.column * e.level * sgn(x[e.velocity_index])
+        return dx
+
+    sys = ct.nlsys(upd, lambda t, x, u, params: x[:1], inputs=1, outputs=1, states=4, name="kim")
+    K = int(round(t_final / T))
+    x = np.zeros(4)
+    st = ctrl.initial_state(0.0)
+    ys = np.empty(K + 1)
+    for k in range(K + 1):
+        ys[k] = x[0]
+        u, st = ctrl.step(st, x[0], STEP)
+        if k == K:
+            break
+        resp = ct.input_output_response(
+            sys, [k * T, (k + 1) * T], u, x, solve_ivp_method=method, solve_ivp_kwargs={"max_step": max_step}
+        )
+        x = resp.states[:, -1]
+    return ys
+
+
+def _mc_chunk(params):
+    cpu0 = time.process_time()
+    ctrl = _controller()
+    out = []
+    for J, fm_scale, fl_scale in params:
+        base = kim_flexible_joint()
+        p = kim_flexible_joint(J=J, Fm=base.friction[0].level * fm_scale, F=base.friction[1].level * fl_scale)
+        sol = simulate(p, ctrl, Step(STEP), 30.0)
+        lc = detect_limit_cycle(sol.t, sol.y)
+        out.append((lc.present, lc.amplitude, lc.omega, sol.stats.n_friction_events))
+    return out, time.process_time() - cpu0
+
+
+def monte_carlo(n=1000, workers=2, seed=0):
+    """``n`` runs of the 30 s step with J ~ U(0.1, 0.3) kg·m² and each friction level scaled by
+    U(0.5, 1.5); returns (wall seconds, total worker CPU seconds, per-run results)."""
+    rng = np.random.default_rng(seed)
+    P = np.column_stack([rng.uniform(0.1, 0.3, n), rng.uniform(0.5, 1.5, n), rng.uniform(0.5, 1.5, n)])
+    chunks = [P[i :: workers * 8].tolist() for i in range(workers * 8)]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as ex:
+        parts = list(ex.map(_mc_chunk, chunks))
+    wall = time.perf_counter() - t0
+    return wall, sum(c for _, c in parts), [r for part, _ in parts for r in part]
+
+
+def run(pc_horizon: float = 2.0, mc_runs: int = 1000, verbose: bool = True) -> dict:
+    log = print if verbose else (lambda *a, **k: None)
+    plant, ctrl = kim_flexible_joint(), _controller()
+    simulate(plant, ctrl, Step(STEP), 1.0)  # warm imports
+
+    t_ours, sol = _best_time(lambda: simulate(plant, ctrl, Step(STEP), 30.0), 7)
+    tight = Stiff(rtol=1e-11, atol=1e-14, method="DOP853")
+    t_ref, ref = _best_time(lambda: simulate(plant, ctrl, Step(STEP), 30.0, solver=tight), 1)
+    err = float(np.max(np.abs(sol.y - ref.y)))
+    log(
+        f"ours, 30 s: {1e3 * t_ours:.1f} ms ({sol.stats.n_friction_events} friction events), "
+        f"max |y - y_ref| = {err:.2e} V; reference (DOP853 1e-11 + events) {t_ref:.2f} s"
+    )
+
+    K = int(round(pc_horizon / T))
+    t_ours_h, sol_h = _best_time(lambda: simulate(plant, ctrl, Step(STEP), pc_horizon), 15)
+    err_h = float(np.max(np.abs(sol_h.y - ref.y[: K + 1])))
+    t_pc, y_pc = _best_time(lambda: python_control_loop(plant, ctrl, pc_horizon), 1)
+    err_pc = float(np.max(np.abs(y_pc - ref.y[: K + 1])))
+    t_pcs, y_pcs = _best_time(lambda: python_control_loop(plant, ctrl, pc_horizon, 1e-3, "LSODA"), 1)
+    err_pcs = float(np.max(np.abs(y_pcs - ref.y[: K + 1])))
+    ratio = t_pc / t_ours_h
+    log(
+        f"first {pc_horizon:g} s: ours {1e3 * t_ours_h:.2f} ms (err {err_h:.1e} V); python-control sign/RK45 "
+        f"max_step 1 ms {t_pc:.2f} s (err {err_pc:.1e} V) -> ratio {ratio:.0f}x; python-control tanh(v/1e-3)"
+        f"/LSODA {t_pcs:.2f} s (err {err_pcs:.1e} V, ratio {t_pcs / t_ours_h:.0f}x)"
+    )
+
+    t_mc, cpu_mc, res = monte_carlo(mc_runs)
+    present = np.array([r[0] for r in res])
+    amp = np.array([r[1] for r in res])
+    log(
+        f"Monte-Carlo {mc_runs} runs on 2 processes: {t_mc:.2f} s wall, {cpu_mc:.1f} s worker CPU "
+        f"({cpu_mc / 2:.1f} s on 2 idle cores); limit cycle in {present.mean():.0%} "
+        f"of runs, amplitude median {np.median(amp[present]) if present.any() else 0:.3g} V"
+    )
+    return {"ratio_vs_python_control": float(ratio), "monte_carlo_1000_s": float(t_mc), "max_abs_error": err}
+
+
+if __name__ == "__main__":
+    print(json.dumps(run()))
