@@ -25,6 +25,7 @@ method:
   nlp_cross_check: true          # K_I also as a CasADi/IPOPT NLP on the single joint
   coupled_K_I: true              # then K_I of joints 1-3 by bisection on the coupled robot's step
   coupled_K_I_with_gripper: true # on the robot with segment 4 and the load at its tip (Table 2 setting)
+  coupled_schedule_steps: [0.5, 1.0, 1.5]  # verify: coupled K_I*(θ_d) vs the fixed K_I (about 80 s)
 requirements:
   overshoot: 0.001
 paper:

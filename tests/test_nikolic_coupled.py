@@ -85,7 +85,9 @@ def test_app_layer_json_contract(tmp_path):
     from servosynth.spec import parse_spec
 
     data = yaml.safe_load(EX_PATH.read_text())
-    data["method"].update(nlp_cross_check=False, coupled_K_I=False, schedule_steps=[1.0, 1.5])
+    data["method"].update(
+        nlp_cross_check=False, coupled_K_I=False, schedule_steps=[1.0, 1.5], coupled_schedule_steps=None
+    )
     spec = parse_spec(data)
     res = pid_pdf.synth(spec)
     assert [j["name"] for j in res["joints"]] == ["joint1", "joint2", "joint3", "joint4"]
@@ -122,3 +124,20 @@ def test_coupled_K_I_explains_lower_paper_values_for_joints_2_and_3():
         assert K[i] < 0.7 * K0[i]
         assert abs(K[i] - paper[i]) < abs(K0[i] - paper[i]) / 3
     assert K[0] == pytest.approx(paper[0], rel=PAPER["tolerances"]["pdf_K_I_joints_1_4"])
+
+
+def test_single_joint_K_I_overshoots_on_the_coupled_robot():
+    """verify with the single-joint K_I (no coupled sweep): the coupled robot overshoots on joints 2, 3."""
+    from servosynth.methods import pid_pdf
+    from servosynth.spec import parse_spec
+
+    data = yaml.safe_load(EX_PATH.read_text())
+    data["method"].update(
+        nlp_cross_check=False, coupled_K_I=False, schedule_steps=[1.0], coupled_schedule_steps=None
+    )
+    spec = parse_spec(data)
+    res = pid_pdf.verify(spec, pid_pdf.synth(spec))
+    assert res["passed"] is False
+    assert {"joint2", "joint3"} <= set(res["claims"]["pdf_overshooting_joints_forward"])
+    assert res["claims"]["pid_overshoots_forward"]
+    assert "gripper sinusoid" in pid_pdf.verify_summary(res)

@@ -278,6 +278,16 @@ def claims_table(result: dict) -> str:
             f"  gripper sinusoid (π/12 rad at {g['omega_rad_s']:.3g} rad/s): max |e4| = "
             f"{g['max_abs_error_rad'][3]:.3g} rad, rms {g['rms_error_joint4_rad']:.3g} rad"
         )
+    if "coupled_K_I_schedule" in result:
+        cs = result["coupled_K_I_schedule"]
+        lines.append(f"  coupled K_I schedule (fixed K_I {', '.join(f'{k:.0f}' for k in cs['fixed_K_I'])}):")
+        for r in cs["rows"]:
+            lines.append(
+                f"    step {r['step_rad']:g} rad: K_I* = {', '.join(f'{k:.0f}' for k in r['K_I'])}; "
+                "overshoot % "
+                f"fixed {', '.join(f'{100 * o:.2f}' for o in r['fixed_K_I_overshoot'])} -> scheduled "
+                f"{', '.join(f'{100 * o:.3f}' for o in r['scheduled_overshoot'])}"
+            )
     if "passed" in result:
         lines.append(f"  passed: {result['passed']}")
     return "\n".join(lines)
@@ -347,3 +357,44 @@ def coupled_K_I_sweep(
             }
         )
     return cur, log
+
+
+def coupled_K_I_schedule(
+    robot: NikolicRobot,
+    servos: JointServos,
+    q0,
+    steps,
+    t_final: float,
+    joints=(0, 1, 2),
+    overshoot_tol: float = 1e-3,
+    rtol: float = 2e-2,
+) -> dict:
+    """K_I*(θ_d) on the coupled robot: for each step size, the sweep of :func:`coupled_K_I_sweep` from
+    ``servos.K_I``; then the fixed ``servos.K_I`` and the scheduled K_I simulated with saturation on."""
+    t0 = time.perf_counter()
+    q0 = np.asarray(q0, float)
+    joints = list(joints)
+    rows = []
+    for a in steps:
+        q1 = q0.copy()
+        q1[joints] += a
+        _, mf = simulate_step(robot, servos, q0, q1, t_final, output_dt=t_final / 1500, rtol=1e-6, atol=1e-8)
+        sched, log = coupled_K_I_sweep(robot, servos, q0, q1, t_final, joints, overshoot_tol, 1.5, rtol)
+        _, ms = simulate_step(robot, sched, q0, q1, t_final, output_dt=t_final / 1500, rtol=1e-6, atol=1e-8)
+        rows.append(
+            {
+                "step_rad": float(a),
+                "K_I": [float(sched.K_I[j]) for j in joints],
+                "limits": [e["limit"] for e in log],
+                "fixed_K_I_overshoot": [float(mf.overshoot[j]) for j in joints],
+                "scheduled_overshoot": [float(ms.overshoot[j]) for j in joints],
+                "fixed_settling_time_s": [float(mf.settling_time[j]) for j in joints],
+                "scheduled_settling_time_s": [float(ms.settling_time[j]) for j in joints],
+            }
+        )
+    return {
+        "joints": [robot.joint_names[j] for j in joints],
+        "fixed_K_I": [float(servos.K_I[j]) for j in joints],
+        "rows": rows,
+        "wall_time_s": time.perf_counter() - t0,
+    }

@@ -78,6 +78,9 @@ class MethodSpec(StrictModel):
     coupled_K_I_with_gripper: bool = Field(
         True, description="run that sweep on the robot with the gripper segment (the Table 2 setting)"
     )
+    coupled_schedule_steps: list[float] | None = Field(
+        None, description="verify: K_I schedule on the coupled robot for these steps, rad (slow)"
+    )
     nlp_cross_check: bool = Field(True, description="also solve the K_I problem as a CasADi NLP")
     coupled_K_I: bool = Field(
         True, description="refine K_I of joints 1-3 by bisection on the coupled robot's step (one sweep)"
@@ -314,6 +317,19 @@ def verify(spec, gains_json: dict) -> dict:
             m.K_theta,
             m.gravity_feedforward,
         )
+    if m.coupled_schedule_steps:
+        from verification.nikolic import coupled_K_I_schedule, pdf_servos
+
+        with_g = m.gripper and m.coupled_K_I_with_gripper
+        rs = spec.plant.build(gripper=with_g)
+        pid_s, pdf_s = _gain_arrays(gains_json, rs.joint_names)
+        qs = np.zeros(rs.n_joints)
+        qs[:3] = q0
+        servos = pdf_servos(rs, *pdf_s, qs, m.K_theta, m.gravity_feedforward)
+        res["coupled_K_I_schedule"] = coupled_K_I_schedule(
+            rs, servos, qs, m.coupled_schedule_steps, m.t_final, (0, 1, 2), m.overshoot_tol
+        )
+        res["timings_s"]["coupled_K_I_schedule"] = res["coupled_K_I_schedule"]["wall_time_s"]
     passed = bool(res["claims"]["pdf_aperiodic_forward"] and res["claims"]["pid_overshoots_forward"])
     req = {}
     if spec.requirements.overshoot is not None:
