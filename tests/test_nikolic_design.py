@@ -139,8 +139,9 @@ def test_K_I_schedule_keeps_aperiodic(designs):
     assert np.all(fixed.fixed_overshoot[big] > M["overshoot_tol"])
 
 
-def test_motor_data():
+def test_motor_data_and_saturated_loop(designs):
     assert U9M4T.u_max == pytest.approx(1.4 * 1.025 / 0.043)
     assert U12M4T.b == pytest.approx(0.10167 * 0.10123 / 0.91)
-    r = pdf_step_saturated  # saturated simulation exists for the schedule; the limit holds
-    del r
+    d = designs[3]
+    r = pdf_step_saturated(d.joint, 2 * d.pdf.K_I, d.pdf.K_D1, d.pdf.K_D2, 1.5)
+    assert r.peak_torque == pytest.approx(d.joint.motor.M_max, rel=1e-9)  # clipped at M_max
