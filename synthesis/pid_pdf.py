@@ -498,6 +498,26 @@ class JointDesign:
     pdf: PDFDesign
     seconds: dict
 
+    def plot(self):
+        """PID and PDF single-joint steps at J_ef max and J_ef min (linear, no saturation)."""
+        import matplotlib.pyplot as plt
+
+        j, p, f = self.joint, self.pid, self.pdf
+        fig, (a1, a2) = plt.subplots(2, 1, sharex=True)
+        for J, ls in ((j.J_ef_max, "-"), (j.J_ef_min, "--")):
+            rp = pid_step(j, p.K_P, p.K_I, p.K_D, p.step, J, p.K_theta)
+            rf = pdf_step(j, f.K_I, f.K_D1, f.K_D2, f.step, J, p.K_theta)
+            for r, name in ((rp, "PID"), (rf, "PDF")):
+                a1.plot(r.t, r.theta, ls, label=f"{name}, J_ef = {J:.3g}")
+                a2.plot(r.t, r.torque, ls)
+        a2.axhline(j.motor.M_max, c="k", ls=":")
+        a1.set_ylabel("θ, rad")
+        a2.set_ylabel("M, N·m")
+        a2.set_xlabel("t, s")
+        a1.legend(fontsize="small")
+        a1.set_title(j.name)
+        return fig
+
 
 def design_joint(
     joint: JointModel,
