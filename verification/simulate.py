@@ -262,7 +262,15 @@ class _Hybrid:
                 blocks.append(E @ blocks[-1])
             PP = mode.PhiPhiM_T.T
             W = np.vstack([PP @ b for b in blocks])
-            g = mode.grids[L] = (n_sub, h, np.vstack(blocks), blocks[-1], W)
+            # quick test: event values at all grid points and both tangents of every substep
+            # positive => no event in the interval (a subset of the full test below)
+            Ph, PhM = mode.Phi, mode.PhiM
+            Q = np.vstack(
+                [Ph @ b for b in blocks]
+                + [(Ph + h * PhM) @ b for b in blocks[:-1]]
+                + [(Ph - h * PhM) @ b for b in blocks[1:]]
+            )
+            g = mode.grids[L] = (n_sub, h, np.vstack(blocks), blocks[-1], W, Q)
         return g
 
     def taylor(self, mode: _Mode, h: float) -> np.ndarray:
@@ -444,15 +452,22 @@ class _Run:
         return new
 
     # ---- exact strategy
-    def advance_exact(self, z, mode: _Mode, t0: float, L: float):
+    def advance_exact(self, z, mode: _Mode, t0: float, L: float, check: bool = True):
+        """Advance ``L`` s from ``t0``; ``check``: first make sure a stuck mode still holds after
+        an input jump (done here, after the quick test, because that test covers it)."""
         hyb = self.h
         N = hyb.N
         g = mode.grids.get(L) or hyb.grid(mode, L)
-        if not mode.n_ev:
+        if not mode.n_ev or (g[5] @ z).min() > 0:
             return g[3] @ z, mode
+        if check and mode.stuck:
+            new = self.check_inputs(z, mode, t0)
+            if new is not mode:
+                mode = new
+                g = mode.grids.get(L) or hyb.grid(mode, L)
         pos = 0
         while True:
-            n_sub, hstep, stack, EL, W = g
+            n_sub, hstep, stack, EL, W = g[:5]
             ne = mode.n_ev
             m = n_sub - pos
             GD = (W[: (m + 1) * 2 * ne] @ z).reshape(m + 1, 2 * ne)  # row 0 at z itself
@@ -698,7 +713,7 @@ def simulate(
         cuts = [b for b in brk if ta < b < tb - 1e-12]
         for c in cuts + [tb]:
             if exact:
-                z, mode = run.advance_exact(z, mode, ta, c - ta)
+                z, mode = run.advance_exact(z, mode, ta, c - ta, check=False)
             else:
                 z, mode = run.advance_stiff(z, mode, ta, c - ta, solver)
             if c != tb:
@@ -730,9 +745,9 @@ def simulate(
             z[hyb.iu] = u_prev if (off == 0.0 and d_cmp > 0) else u
             if not exact:
                 z[hyb.iD] = dist(tk + off)
-            if mode.stuck or record:
-                mode = run.check_inputs(z, mode, tk + off)
-            if brk or not exact:
+            if brk or not exact or record:
+                if mode.stuck or record:
+                    mode = run.check_inputs(z, mode, tk + off)
                 z, mode = advance(z, mode, tk + off, L)
             else:
                 z, mode = run.advance_exact(z, mode, tk + off, L)
