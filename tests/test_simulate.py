@@ -257,3 +257,14 @@ def test_kim_friction_loop_keeps_moving_or_rests_at_zero_error(name):
         f"{name}: limit cycle present={lc.present} amplitude={lc.amplitude:.4g} V "
         f"omega={lc.omega:.4g} rad/s (fft {lc.omega_fft:.3g}), events={sol.stats.n_friction_events}"
     )
+
+
+def test_ramp_with_friction_tracks_with_zero_error():
+    """Once the joint slides in one direction for good, Coulomb friction is a constant torque,
+    which the two integrators reject: the ramp error goes to zero (the paper's Fig. 4(b))."""
+    plant, ctrl = kim_flexible_joint(), kim_controller("L1")
+    sol = simulate(plant, ctrl, Ramp(0.05), 60.0)
+    last_event = max(e.t for e in sol.events)
+    assert last_event < 30.0
+    assert np.all(sol.x[sol.t > last_event, 1] > 0) and np.all(sol.x[sol.t > last_event, 3] > 0)
+    assert steady_state_error(sol, tail=0.3).max_abs < 1e-9
