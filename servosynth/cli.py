@@ -135,6 +135,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--gains", type=Path, required=True)
     s.add_argument("--out", type=Path, required=True)
     s.set_defaults(func=cmd_action)
+
+    from servosynth import diagnose  # replay a measured run, name the missing effect
+
+    diagnose.add_parser(sub)
     return p
 
 
