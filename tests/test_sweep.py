@@ -1,0 +1,121 @@
+"""Sweeps: point definitions, named factors, per-point metrics, Parquet output, local vs Dask equality."""
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from servosynth.errors import InputError
+from servosynth.sweep import (
+    METRICS,
+    apply_point,
+    evaluate_point,
+    grid_points,
+    parse_vary,
+    run_sweep,
+    sample_points,
+)
+
+KIM = Path(__file__).resolve().parents[1] / "examples" / "kim_flexible_joint.yaml"
+
+
+@pytest.fixture(scope="module")
+def kim():
+    data = yaml.safe_load(KIM.read_text())
+    return data, {"gains": data["paper"]["gains"]}  # eq (11): a stable design that needs no synth
+
+
+def test_grid_is_full_factorial_last_fastest():
+    pts = grid_points([parse_vary("a=0:1:2"), parse_vary("b=1:3:3")])
+    assert [tuple(p.values()) for p in pts] == [(0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3)]
+    with pytest.raises(InputError):
+        parse_vary("a=0:1")
+    with pytest.raises(InputError):
+        grid_points([parse_vary("a=0:1:2"), parse_vary("a=0:1:2")])
+
+
+def test_samples_reproducible_and_in_box():
+    a = sample_points([("x", 1.0, 2.0), ("y", -1.0, 0.0)], 50, seed=3)
+    assert a == sample_points([("x", 1.0, 2.0), ("y", -1.0, 0.0)], 50, seed=3)
+    x = np.array([[p["x"], p["y"]] for p in a])
+    assert np.all((x[:, 0] >= 1) & (x[:, 0] <= 2) & (x[:, 1] >= -1) & (x[:, 1] <= 0))
+
+
+def test_named_factors_and_dotted_paths(kim):
+    from plants.kim import KimParameters
+
+    data, _ = kim
+    d, opts = apply_point(data, {"load_inertia_scale": 2.0, "friction_scale": 0.5, "sensor_lag": 0.01})
+    p0 = KimParameters()
+    assert d["plant"]["parameters"]["J"] == pytest.approx(2 * p0.J)
+    assert d["plant"]["parameters"]["Fm"] == pytest.approx(0.5 * p0.Fm)
+    assert d["verification"]["sensor_lag"] == 0.01 and opts == {}
+    assert data["plant"]["parameters"] == {}  # the input mapping is not modified
+    d, _ = apply_point(data, {"plant.parameters.Ks": 150.0})
+    assert d["plant"]["parameters"]["Ks"] == 150.0
+    with pytest.raises(InputError, match="not defined"):
+        apply_point(data, {"mu_scale": 2.0})
+
+
+def test_point_metrics_follow_the_model(kim):
+    data, g = kim
+    base = evaluate_point(data, g, {"friction_scale": 1.0})
+    none = evaluate_point(data, g, {"friction_scale": 0.0})
+    assert base["error"] == "" and base["stable"] and none["stable"]
+    assert set(METRICS) <= set(base)
+    # eq (11) gains give a friction limit cycle (Table 1, L1); without friction there is none and the
+    # integrators remove the step error
+    assert base["limit_cycle_amplitude"] > 0.005
+    assert none["limit_cycle_amplitude"] == 0.0
+    assert none["steady_state_error"] < 1e-6
+    huge = evaluate_point(data, g, {"plant.parameters.Ka": 60.0})  # ten times the amplifier gain
+    assert not huge["stable"]
+
+
+def test_cli_writes_parquet_one_row_per_point(kim, tmp_path):
+    import json
+
+    from servosynth.cli import main
+
+    data, g = kim
+    gf = tmp_path / "g.json"
+    gf.write_text(json.dumps(g))
+    out = tmp_path / "s.parquet"
+    rc = main(
+        [
+            "sweep",
+            str(KIM),
+            "--gains",
+            str(gf),
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+            "--vary",
+            "friction_scale=0.5:1.5:2",
+            "--vary",
+            "load_inertia_scale=0.8:1.2:2",
+        ]
+    )
+    assert rc == 0
+    f = pd.read_parquet(out)
+    assert len(f) == 4
+    assert list(f.columns[:2]) == ["friction_scale", "load_inertia_scale"]
+    assert set(METRICS) <= set(f.columns) and f["stable"].dtype == bool
+    assert main(["sweep", str(KIM), "--gains", str(gf), "--out", str(out), "--vary", "nope=1:2:2"]) == 2
+
+
+def test_dask_local_cluster_equals_local_run(kim):
+    from distributed import LocalCluster
+
+    data, g = kim
+    pts = grid_points([parse_vary("friction_scale=0.5:2:2"), parse_vary("load_inertia_scale=0.7:1.3:2")])
+    local = run_sweep(data, g, pts, workers=2, progress=False).frame
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
+        remote = run_sweep(data, g, pts, scheduler=cluster.scheduler_address, progress=False)
+    assert remote.executor.startswith("dask") and remote.workers == 2
+    pd.testing.assert_frame_equal(local, remote.frame, check_exact=True)
