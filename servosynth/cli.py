@@ -136,6 +136,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", type=Path, required=True)
     s.set_defaults(func=cmd_action)
 
+    from servosynth import report, sweep  # each registers its own subcommand
+
+    report.add_parser(sub)
+    sweep.add_parser(sub)
+
     from servosynth import diagnose  # replay a measured run, name the missing effect
 
     diagnose.add_parser(sub)
