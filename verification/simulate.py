@@ -75,7 +75,12 @@ class FrictionEvent:
 
 @dataclass(frozen=True)
 class SimulationStats:
-    """How the run was computed (solver honesty) and how long it took."""
+    """How the run was computed (solver honesty) and how long it took.
+
+    ``n_friction_events``: mode changes (stick, breakaway, reversal; simultaneous changes count
+    once). ``n_stick_intervals``: times an element entered the stuck state, including at t = 0.
+    ``n_matrix_exponentials``: exponentials computed (cached per mode and interval length).
+    """
 
     solver: str
     n_samples: int
