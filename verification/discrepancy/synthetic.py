@@ -95,3 +95,22 @@ def measured_run(
         idx = np.searchsorted(sol.t, tr, side="right") - 1
         u = sol.u[idx]
     return from_arrays(tr, ym, r, u, source="synthetic")
+
+
+def dc_motor_joint(joint, K_theta: float = 1.0) -> dict:
+    """Linear plant section of one DC-motor joint (Nikolić & Milivojević, eq (2)) at its largest inertia.
+
+    ``joint`` is a :class:`plants.nikolic.JointModel`. States ``[theta, omega]`` (rad, rad/s on the
+    link side), input the motor voltage (V), output ``K_theta theta`` (V); the disturbance column
+    takes a link-side torque (N·m) through the reflected inertia ``N² J_ef``:
+    ``J_ef N omega' = (K_i/R) u - (B_ef + K_i K_b/R) N omega + tau/N``.
+    """
+    J, N, m = joint.J_ef_max, joint.N, joint.motor
+    return {
+        "model": "linear",
+        "A": [[0.0, 1.0], [0.0, -(joint.B_ef + joint.b) / J]],
+        "B": [0.0, m.K_i / (m.R * N * J)],
+        "C": [K_theta, 0.0],
+        "friction": [],
+        "E_disturbance": [0.0, 1.0 / (N**2 * J)],
+    }
