@@ -1,0 +1,246 @@
+"""Every benchmark of the project in one run: our time, a named peer's time, the ratio; then one JSON line.
+
+Rows: sampled-data simulation against python-control (``bench_simulation.run()``), gain synthesis (IPOPT,
+exact derivatives) against a plain scipy minimisation of the same cost from the same start, the hybrid
+describing function against python-control's, μ* of the linear loop (exact eigenvalue crossings) against
+a bisection on eigenvalues, and sweep throughput with local processes against a Dask LocalCluster with the
+same worker count. ``python benchmarks/run.py [--quick]``; a few minutes on 2 cores.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def _best(fn, repeat=3):
+    best, out = np.inf, None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        best = min(best, time.perf_counter() - t0)
+    return best, out
+
+
+def _kim():
+    import yaml
+
+    from servosynth.methods import delayed_output as m
+    from servosynth.spec import parse_spec
+
+    data = yaml.safe_load((ROOT / "examples" / "kim_flexible_joint.yaml").read_text())
+    return data, parse_spec(data), m
+
+
+def bench_simulation(quick):
+    import bench_simulation
+
+    r = bench_simulation.run(mc_runs=200 if quick else 1000, verbose=False)
+    rows = [
+        (
+            "simulation: Kim 30 s step vs python-control (matched accuracy)",
+            None,
+            None,
+            r["ratio_vs_python_control"],
+            f"max |error| {r['max_abs_error']:.2g}",
+        )
+    ]
+    rows.append(
+        (f"Monte-Carlo {200 if quick else 1000} runs, 2 processes", r["monte_carlo_1000_s"], None, None, "")
+    )
+    return rows, r
+
+
+def bench_synthesis():
+    from scipy.optimize import minimize
+
+    data, spec, m = _kim()
+    prob, _ = m.problem(spec)
+    K0 = np.array([data["paper"]["gains"][k] for k in prob.structure.gain_names])
+    t_ours, res = _best(lambda: prob.solve(n_starts=1, initial_gains=K0), 2)
+    t_peer, s = _best(
+        lambda: minimize(prob.cost, K0, method="BFGS", options={"gtol": 1e-9, "maxiter": 2000}), 2
+    )
+    note = (
+        f"J ours {res.cost:.8g} ({res.status}), scipy BFGS {s.fun:.8g} "
+        f"({s.nit} it, {s.nfev} cost evaluations); "
+        f"spectral-radius bound {'active' if res.constraint_active else 'inactive'}"
+    )
+    return [
+        (
+            "gain synthesis from eq (11): IPOPT vs scipy BFGS on the same J",
+            t_ours,
+            t_peer,
+            t_peer / t_ours,
+            note,
+        )
+    ], {"synthesis_s": t_ours, "synthesis_scipy_s": t_peer}
+
+
+def bench_describing_function():
+    import control
+
+    from synthesis.delayed_output import DelayedOutputController
+    from verification.describing_function import predict_limit_cycles, saturation_df
+
+    data, spec, m = _kim()
+    plant = spec.plant.build()
+    c = DelayedOutputController.from_dict(m.problem(spec)[0].structure, data["paper"]["gains"])
+    t_pred, an = _best(lambda: predict_limit_cycles(plant, c), 3)
+    A = np.geomspace(0.5, 50, 2000)
+    t_ours, ours = _best(lambda: saturation_df(A, 1.0), 5)
+    sat = control.saturation_nonlinearity(1.0)
+    t_peer, peer = _best(lambda: control.describing_function(sat, A), 2)
+    err = float(np.max(np.abs(np.asarray(ours) - np.asarray(peer))))
+    return [
+        (
+            "limit-cycle prediction, Kim L1 (1500-point scan + root solve)",
+            t_pred,
+            None,
+            None,
+            f"{len(an)} intersection(s)",
+        ),
+        (
+            "saturation DF at 2000 amplitudes vs control.describing_function",
+            t_ours,
+            t_peer,
+            t_peer / t_ours,
+            f"max |difference| {err:.1e}",
+        ),
+    ], {"df_prediction_s": t_pred}
+
+
+def bench_mu_star():
+    import yaml
+
+    from plants.kang_scara import KangScara, KangScaraParameters, surrogate_parasitics
+    from servosynth.spec_base import as_matrix
+    from synthesis.robust_deterministic import design, frozen_forms, full_loop, linear_mu_star
+
+    md = yaml.safe_load((ROOT / "examples" / "kang_scara.yaml").read_text())["method"]
+    robot = KangScara(KangScaraParameters(), surrogate_parasitics())
+    d = design(
+        robot,
+        as_matrix(md["Q"], "Q", (4, 4)),
+        md["gamma0"],
+        md["gamma1"],
+        md["epsilon"],
+        md["rho"],
+        lmi=False,
+    )
+    ((_, _, spf),) = frozen_forms(robot, [np.pi / 2], [0.0])
+    t_ours, mu = _best(lambda: linear_mu_star(spf, d.Kbar, d.gamma1), 3)
+    As, Af = full_loop(spf, d.Kbar, d.gamma1)
+
+    def bisect():  # the plain way: bisection on eigenvalues, assuming one crossing
+        lo, hi = 1e-7, 1.0
+        for _ in range(50):
+            mid = np.sqrt(lo * hi)
+            stable = np.max(np.linalg.eigvals(As + Af / mid).real) < 0
+            lo, hi = (mid, hi) if stable else (lo, mid)
+        return lo
+
+    t_peer, mu_b = _best(bisect, 3)
+    return [
+        (
+            "μ* of the linear SCARA loop (one frozen configuration): crossings vs eigenvalue bisection",
+            t_ours,
+            t_peer,
+            t_peer / t_ours,
+            f"μ* ours {mu:.4g} s, bisection {mu_b:.4g} s",
+        )
+    ], {"mu_star_s": t_ours}
+
+
+def bench_sweep(quick):
+    from distributed import LocalCluster
+
+    from servosynth.sweep import grid_points, parse_vary, run_sweep
+
+    data, _, _ = _kim()
+    g = {"gains": data["paper"]["gains"]}
+    n = 4 if quick else 6
+    pts = grid_points(
+        [parse_vary(f"friction_scale=0.5:2:{n}"), parse_vary(f"load_inertia_scale=0.5:1.5:{n}")]
+    )
+    run_sweep(data, g, pts[:2], workers=2, progress=False)  # warm the import caches
+    local = run_sweep(data, g, pts, workers=2, progress=False)
+    with LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cl:
+        run_sweep(data, g, pts[:2], scheduler=cl.scheduler_address, progress=False)
+        dask = run_sweep(data, g, pts, scheduler=cl.scheduler_address, progress=False)
+    same = local.frame.equals(dask.frame)
+    return [
+        (
+            f"sweep, {len(pts)} Kim points: local processes (2) vs Dask LocalCluster (2 workers)",
+            local.wall_time_s,
+            dask.wall_time_s,
+            dask.wall_time_s / local.wall_time_s,
+            f"{local.points_per_s:.2f} vs {dask.points_per_s:.2f} points/s; identical results: {same}",
+        )
+    ], {"sweep_local_points_per_s": local.points_per_s, "sweep_dask_points_per_s": dask.points_per_s}
+
+
+def machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    n = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    osname = f"{platform.system()} {platform.release()}"
+    return f"{cpu}, {n} cores available, Python {platform.python_version()}, {osname}"
+
+
+def _fmt(x, unit=""):
+    return "—" if x is None else f"{x:.3g}{unit}"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="smaller Monte-Carlo and sweep")
+    args = ap.parse_args(argv)
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    t0 = time.perf_counter()
+    rows, figures = [], {}
+    for name, fn in (
+        ("simulation", lambda: bench_simulation(args.quick)),
+        ("synthesis", bench_synthesis),
+        ("describing_function", bench_describing_function),
+        ("mu_star", bench_mu_star),
+        ("sweep", lambda: bench_sweep(args.quick)),
+    ):
+        try:
+            r, f = fn()
+            rows += r
+            figures.update({k: v for k, v in f.items() if isinstance(v, int | float)})
+        except Exception as exc:  # one broken benchmark must not hide the others
+            rows.append((f"{name}: FAILED {type(exc).__name__}: {exc}", None, None, None, ""))
+        print(f"  [{name} done, {time.perf_counter() - t0:.0f} s]", file=sys.stderr)
+    print(f"machine: {machine()}")
+    print("| benchmark | ours (s) | peer (s) | peer / ours | note |")
+    print("|---|---|---|---|---|")
+    for b, ours, peer, ratio, note in rows:
+        print(f"| {b} | {_fmt(ours)} | {_fmt(peer)} | {_fmt(ratio, '×')} | {note} |")
+    figures["total_s"] = time.perf_counter() - t0
+    figures["rows"] = [{"benchmark": b, "ours_s": o, "peer_s": p, "ratio": r} for b, o, p, r, _ in rows]
+    print(json.dumps(figures))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
