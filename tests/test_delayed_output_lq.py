@@ -106,9 +106,14 @@ def test_paper_gains_are_not_stationary_for_either_reading(relaxed_result):
 def test_literal_cost_is_degenerate_without_the_bound():
     # unconstrained, the literal cost keeps falling as the loop approaches the unit circle
     prob = _problem("literal")
-    s = minimize(prob.cost, K_PAPER, method="Nelder-Mead", options={"maxiter": 6000, "fatol": 1e-12})
-    assert prob.loop.spectral_radius(s.x) > RMAX
-    assert s.fun < prob.cost(K_PAPER)
+    with np.errstate(invalid="ignore"):
+        s = minimize(prob.cost, K_PAPER, method="BFGS", options={"maxiter": 200})
+    rho = prob.loop.spectral_radius(s.x)
+    assert rho > 0.99 and s.fun < prob.cost(K_PAPER)
+    # an integrator mode the initial condition barely excites: shrinking K5 walks it to z = 1
+    k = s.x.copy()
+    k[4] *= 0.1
+    assert prob.loop.spectral_radius(k) > rho and np.isfinite(prob.cost(k))
 
 
 def test_disc_constraints_are_exact_and_differentiable():
