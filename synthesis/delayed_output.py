@@ -60,6 +60,8 @@ class DelayedOutputController:
         if g.size != self.structure.n_gains:
             raise ValueError(f"expected {self.structure.n_gains} gains, got {g.size}")
         object.__setattr__(self, "gains", g)
+        # plain floats: step() runs once per sample in every simulation, numpy overhead dominates
+        object.__setattr__(self, "_k", tuple(float(v) for v in g))
 
     @classmethod
     def from_dict(cls, structure: DelayedOutputStructure, gains: dict[str, float]):
@@ -90,25 +92,31 @@ class DelayedOutputController:
         return np.concatenate([xi, np.full(s.buffer_length, float(y0))])
 
     def command(self, state: np.ndarray, y: float) -> float:
+        return self._command(list(state), float(y))
+
+    def _command(self, st: list, y: float) -> float:
         s = self.structure
-        m = s.n_integrators
-        past = state[m:]
-        ys = [y] + [past[d - 1] for d in s.delays[1:]]
-        return -float(self.output_gains @ np.asarray(ys) + self.integrator_gains @ state[:m])
+        m, nd, k = s.n_integrators, s.n_delays, self._k
+        u = k[0] * y
+        for i in range(1, nd + 1):
+            u += k[i] * st[m + i * s.h - 1]
+        for j in range(m):
+            u += k[nd + 1 + j] * st[j]
+        return -u
 
     def step(self, state: np.ndarray, y: float, r: float) -> tuple[float, np.ndarray]:
         """Command ``u(k)`` from the sample ``y(k)`` and reference ``r(k)``, and the next state."""
-        u = self.command(state, y)
+        st = state.tolist() if isinstance(state, np.ndarray) else list(state)
+        y = float(y)
+        u = self._command(st, y)
         s = self.structure
-        m = s.n_integrators
-        nxt = np.empty_like(state)
-        xi = state[:m]
-        nxt[: m - 1] = xi[: m - 1] + s.T * xi[1:]
-        nxt[m - 1] = xi[m - 1] + s.T * (y - r)
+        m, T = s.n_integrators, s.T
+        nxt = [st[j] + T * st[j + 1] for j in range(m - 1)]
+        nxt.append(st[m - 1] + T * (y - r))
         if s.buffer_length:
-            nxt[m] = y
-            nxt[m + 1 :] = state[m:-1]
-        return u, nxt
+            nxt.append(y)
+            nxt.extend(st[m:-1])
+        return u, np.array(nxt)
 
     def transfer(self, z: complex | np.ndarray) -> complex | np.ndarray:
         """``D(z)`` with ``u = -D(z) y`` when ``r = 0`` (integrators included)."""

@@ -213,9 +213,12 @@ def controller_from(spec, gains_json: dict) -> DelayedOutputController:
 
 
 def _simulate(spec, controller, reference):
+    from verification.discrepancy.model import CommandPath
     from verification.simulate import simulate
 
     v = spec.verification
+    if v.dead_zone or v.backlash:  # command-path effects a diagnosis may have added
+        controller = CommandPath(controller, v.dead_zone or 0.0, v.backlash or 0.0)
     return simulate(
         spec.plant.build(),
         controller,
