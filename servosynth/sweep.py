@@ -410,9 +410,12 @@ def run_sweep(
                 rows[i] = evaluate_point(spec_data, gains_json, p)
                 bar.update()
         else:
+            import multiprocessing
             from concurrent.futures import ProcessPoolExecutor, as_completed
 
-            with ProcessPoolExecutor(n_workers) as ex:
+            # fresh interpreters, as Dask workers are: a forked child inherits the parent's BLAS threads
+            # and caches, and its last bits could then differ from a cluster run of the same point
+            with ProcessPoolExecutor(n_workers, mp_context=multiprocessing.get_context("spawn")) as ex:
                 futs = {ex.submit(evaluate_point, spec_data, gains_json, p): i for i, p in enumerate(points)}
                 for fut in as_completed(futs):
                     rows[futs[fut]] = fut.result()
