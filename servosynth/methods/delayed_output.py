@@ -16,7 +16,7 @@ from synthesis.delayed_output_lq import DelayedOutputProblem, default_max_spectr
 PLANTS = ("kim_flexible_joint", "linear")
 
 
-class MethodSpec(StrictModel):
+class DelayedOutputLQSpec(StrictModel):
     """Delayed-output feedback with discrete error integrators, gains minimising eq (8)."""
 
     kind: Literal["delayed_output_lq"]
@@ -40,6 +40,9 @@ class MethodSpec(StrictModel):
     n_starts: int = Field(4, ge=1, le=200, description="IPOPT multi-start count")
     seed: int = Field(0, description="seed of the multi-start generator")
     max_iter: int = Field(300, ge=1, description="IPOPT iteration limit per start")
+
+
+MethodSpec = DelayedOutputLQSpec
 
 
 def check_spec(spec) -> None:

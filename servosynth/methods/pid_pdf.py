@@ -56,7 +56,7 @@ class SinusoidSpec(StrictModel):
     t_final: float = Field(3.0, gt=0, description="s")
 
 
-class MethodSpec(StrictModel):
+class PidPdfSpec(StrictModel):
     """PID by pole placement (eqs 14-19) and PDF (eqs 23-29) per joint; K_I by bisection."""
 
     kind: Literal["pid_pdf"]
@@ -85,6 +85,9 @@ class MethodSpec(StrictModel):
     coupled_K_I: bool = Field(
         True, description="refine K_I of joints 1-3 by bisection on the coupled robot's step (one sweep)"
     )
+
+
+MethodSpec = PidPdfSpec
 
 
 def _joints(spec):

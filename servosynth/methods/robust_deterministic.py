@@ -77,7 +77,7 @@ class MuSimSpec(StrictModel):
     steps: int = Field(3, ge=0, le=10, description="geometric bisection steps")
 
 
-class MethodSpec(StrictModel):
+class RobustDeterministicSpec(StrictModel):
     """Riccati-based robust deterministic control, eqs (3.7)-(3.12)."""
 
     kind: Literal["robust_deterministic"]
@@ -94,6 +94,9 @@ class MethodSpec(StrictModel):
     )
     task: TaskSpec
     mu_star_simulation: MuSimSpec | None = Field(default_factory=MuSimSpec)
+
+
+MethodSpec = RobustDeterministicSpec
 
 
 def check_spec(spec) -> None:
