@@ -162,6 +162,8 @@ class _Mode:
     ev_kind: tuple[str, ...]
     stuck_mask: np.ndarray
     stuck_levels: np.ndarray
+    stuck_vidx: np.ndarray  # velocity indices of the stuck elements
+    sliding: tuple  # (velocity index, sign, generator row, acceleration scale) per sliding element
     grids: dict = field(default_factory=dict)
     taylors: dict = field(default_factory=dict)
 
@@ -249,8 +251,24 @@ class _Hybrid:
                 kind.append("f")
         Phi = np.array(rows).reshape(len(rows), N)
         mask = np.array([s == 0 for s in key], bool)
+        sliding = tuple(
+            (int(self.vidx[i]), s, M[self.vidx[i]], abs(self.cols[i, self.vidx[i]]) * self.levels[i] + 1e-300)
+            for i, s in enumerate(key)
+            if s
+        )
         return _Mode(
-            key, M, Lam, stuck, Phi, Phi @ M, tuple(elem), tuple(kind), mask, self.levels[list(stuck)]
+            key,
+            M,
+            Lam,
+            stuck,
+            Phi,
+            Phi @ M,
+            tuple(elem),
+            tuple(kind),
+            mask,
+            self.levels[list(stuck)],
+            self.vidx[list(stuck)],
+            sliding,
         )
 
     def grid(self, mode: _Mode, L: float):
@@ -292,14 +310,12 @@ class _Hybrid:
         viol = 0.0
         if m.stuck:
             lam = m.Lam @ z
-            viol += float(
-                np.sum(np.maximum(np.abs(lam) - self.levels[list(m.stuck)], 0.0) / self.levels[list(m.stuck)])
-            )
-        for i, s in enumerate(key):
-            if s and z[self.vidx[i]] == 0.0:
-                a = s * (m.M[self.vidx[i]] @ z)
+            viol += float(np.sum(np.maximum(np.abs(lam) - m.stuck_levels, 0.0) / m.stuck_levels))
+        for v, s, row, scale in m.sliding:
+            if z[v] == 0.0:
+                a = s * (row @ z)
                 if a < 0:  # relative to the deceleration the friction level alone gives
-                    viol += -a / (abs(self.cols[i, self.vidx[i]]) * self.levels[i] + 1e-300)
+                    viol += -a / scale
         return viol
 
     def resolve(self, z, forced: dict[int, tuple[int, ...]] | None = None) -> tuple[int, ...]:
@@ -364,6 +380,15 @@ _SIG = np.linspace(0.0, 1.0, 17)
 _SIG_POW = _SIG[:, None] ** np.arange(121)
 
 
+def _horner(x: float, c: list) -> float:
+    """``sum_k c[k] x^k`` in plain floats, in numpy ``polyval``'s order (same bits, no array overhead
+    inside ``brentq``)."""
+    r = c[-1]
+    for a in c[-2::-1]:
+        r = a + r * x
+    return r
+
+
 def _earliest_root(C: np.ndarray):
     """Earliest ``(sigma, j)`` in (0, 1] where polynomial ``j`` (coefficients ``C[:, j]``,
     ascending, positive just after 0) reaches 0, or None."""
@@ -379,22 +404,21 @@ def _earliest_root(C: np.ndarray):
     cand = cross | dip
     if not cand.any():
         return None
-    pv = np.polynomial.polynomial.polyval
     best = None
     for p, j in zip(*np.nonzero(cand), strict=True):
         a, b = _SIG[p], _SIG[p + 1]
         if best is not None and a >= best[0]:
             continue
-        c = C[:, j]
+        c = C[:, j].tolist()
         if not cross[p, j]:
-            sm = brentq(pv, a, b, args=(dC[:, j],), xtol=1e-16, rtol=1e-15)
-            fm = pv(sm, c)
+            sm = brentq(_horner, a, b, args=(dC[:, j].tolist(),), xtol=1e-16, rtol=1e-15)
+            fm = _horner(sm, c)
             if fm > 0:
                 continue
             b, gb_ = sm, fm
         else:
             gb_ = gb[p, j]
-        s = brentq(pv, a, b, args=(c,), xtol=1e-16, rtol=1e-15) if gb_ < 0 else b
+        s = brentq(_horner, a, b, args=(c,), xtol=1e-16, rtol=1e-15) if gb_ < 0 else b
         if best is None or s < best[0]:
             best = (s, int(j))
     return best
@@ -437,7 +461,7 @@ class _Run:
         key = h.resolve(z, forced)
         self._log(mode.key, key, t)
         new = h.mode(key)
-        z[h.vidx[list(new.stuck)]] = 0.0
+        z[new.stuck_vidx] = 0.0
         if self.pieces is not None:
             self.pieces.append((t, z.copy(), key))
         return z, new
@@ -451,7 +475,7 @@ class _Run:
         key = self.h.resolve(z)
         self._log(mode.key, key, t)
         new = self.h.mode(key)
-        z[self.h.vidx[list(new.stuck)]] = 0.0
+        z[new.stuck_vidx] = 0.0
         if self.pieces is not None:
             self.pieces[-1] = (t, z.copy(), key)
         return new
@@ -497,7 +521,7 @@ class _Run:
                 break
             g = mode.grids.get(L) or hyb.grid(mode, L)
         if mode.stuck:
-            z[hyb.vidx[list(mode.stuck)]] = 0.0
+            z[mode.stuck_vidx] = 0.0
         return z, mode
 
     def _fine(self, z, mode: _Mode, ta: float, L: float):
@@ -588,7 +612,7 @@ class _Run:
             z, mode = self.event(z, mode, j, te)
             t = te
         if mode.stuck:
-            z[hyb.vidx[list(mode.stuck)]] = 0.0
+            z[mode.stuck_vidx] = 0.0
         return z, mode
 
 
@@ -693,7 +717,7 @@ def simulate(
     run.events.clear()
     run.n_events = 0
     mode = hyb.mode(key0)
-    z[hyb.vidx[list(mode.stuck)]] = 0.0
+    z[mode.stuck_vidx] = 0.0
 
     # intervals in one sample: [0, d) with the old command, [d, T) with the new one
     offsets = [0.0, d_cmp] if d_cmp > 0 else [0.0]
