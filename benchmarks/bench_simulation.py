@@ -10,6 +10,10 @@ the breakaway/stick transient; our simulator is timed over the same horizon for 
 30 s on its own. Last printed line: JSON with ``ratio_vs_python_control``, ``monte_carlo_1000_s``
 and ``max_abs_error`` (ours vs the reference over 30 s, volts).
 
+The Monte-Carlo runs each chunk of samples in lockstep (:func:`verification.simulate.simulate_batch`:
+event-free sample intervals of all runs advanced at once, event intervals by the scalar event code),
+a few chunks per worker of one process pool.
+
 Run: ``python -m benchmarks.bench_simulation`` (about 1-2 minutes on 2 cores).
 """
 
@@ -26,7 +30,7 @@ from plants import kim_flexible_joint
 from synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
 from verification.checks import detect_limit_cycle
 from verification.references import Step
-from verification.simulate import Stiff, simulate
+from verification.simulate import Stiff, simulate, simulate_batch
 
 T = 0.05
 L1 = [2.83, 1.21, -0.045, 0.27, 8.84, 8.67]  # eq (11); the example YAML holds the same values
@@ -77,30 +81,45 @@ def python_control_loop(plant, ctrl, t_final, smooth_eps=None, method="RK45", ma
     return ys
 
 
+def _mc_plants(params):
+    base = kim_flexible_joint()
+    fm, fl = base.friction[0].level, base.friction[1].level
+    return [kim_flexible_joint(J=J, Fm=fm * a, F=fl * b) for J, a, b in params]
+
+
 def _mc_chunk(params):
+    """One worker task: a chunk of Monte-Carlo samples simulated in lockstep (simulate_batch)."""
     cpu0 = time.process_time()
-    ctrl = _controller()
+    sols = simulate_batch(_mc_plants(params), _controller(), Step(STEP), 30.0)
     out = []
-    for J, fm_scale, fl_scale in params:
-        base = kim_flexible_joint()
-        p = kim_flexible_joint(J=J, Fm=base.friction[0].level * fm_scale, F=base.friction[1].level * fl_scale)
-        sol = simulate(p, ctrl, Step(STEP), 30.0)
+    for sol in sols:
         lc = detect_limit_cycle(sol.t, sol.y)
         out.append((lc.present, lc.amplitude, lc.omega, sol.stats.n_friction_events))
     return out, time.process_time() - cpu0
 
 
-def monte_carlo(n=1000, workers=2, seed=0):
+def monte_carlo(n=1000, workers=2, seed=0, chunks_per_worker=4):
     """``n`` runs of the 30 s step with J ~ U(0.1, 0.3) kg·m² and each friction level scaled by
-    U(0.5, 1.5); returns (wall seconds, total worker CPU seconds, per-run results)."""
+    U(0.5, 1.5), in ``workers * chunks_per_worker`` lockstep batches on one process pool; returns
+    (wall seconds, total worker CPU seconds, per-run results, sample parameters)."""
     rng = np.random.default_rng(seed)
     P = np.column_stack([rng.uniform(0.1, 0.3, n), rng.uniform(0.5, 1.5, n), rng.uniform(0.5, 1.5, n)])
-    chunks = [P[i :: workers * 8].tolist() for i in range(workers * 8)]
+    n_chunks = max(1, min(n, workers * chunks_per_worker))
+    chunks = [c.tolist() for c in np.array_split(P, n_chunks)]
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork")) as ex:
         parts = list(ex.map(_mc_chunk, chunks))
     wall = time.perf_counter() - t0
-    return wall, sum(c for _, c in parts), [r for part, _ in parts for r in part]
+    return wall, sum(c for _, c in parts), [r for part, _ in parts for r in part], P
+
+
+def _batch_vs_scalar(params) -> float:
+    """Largest difference between lockstep and one-at-a-time simulation of the same samples."""
+    ctrl = _controller()
+    plants = _mc_plants(params)
+    bat = simulate_batch(plants, ctrl, Step(STEP), 30.0)
+    one = [simulate(p, ctrl, Step(STEP), 30.0) for p in plants]
+    return max(float(np.max(np.abs(a.x - b.x))) for a, b in zip(bat, one, strict=True))
 
 
 def run(pc_horizon: float = 2.0, mc_runs: int = 1000, verbose: bool = True) -> dict:
@@ -131,13 +150,14 @@ def run(pc_horizon: float = 2.0, mc_runs: int = 1000, verbose: bool = True) -> d
         f"/LSODA {t_pcs:.2f} s (err {err_pcs:.1e} V, ratio {t_pcs / t_ours_h:.0f}x)"
     )
 
-    t_mc, cpu_mc, res = monte_carlo(mc_runs)
+    t_mc, cpu_mc, res, P = monte_carlo(mc_runs)
     present = np.array([r[0] for r in res])
     amp = np.array([r[1] for r in res])
     log(
         f"Monte-Carlo {mc_runs} runs on 2 processes: {t_mc:.2f} s wall, {cpu_mc:.1f} s worker CPU "
         f"({cpu_mc / 2:.1f} s on 2 idle cores); limit cycle in {present.mean():.0%} "
-        f"of runs, amplitude median {np.median(amp[present]) if present.any() else 0:.3g} V"
+        f"of runs, amplitude median {np.median(amp[present]) if present.any() else 0:.3g} V; "
+        f"lockstep vs one-at-a-time on 10 samples: max |dx| = {_batch_vs_scalar(P[:10].tolist()):.1e}"
     )
     return {"ratio_vs_python_control": float(ratio), "monte_carlo_1000_s": float(t_mc), "max_abs_error": err}
 

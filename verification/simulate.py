@@ -848,3 +848,210 @@ def simulate(
         T=T,
         computational_delay=d_cmp,
     )
+
+
+def _batch_controller(controller, R: int):
+    """``(state, step)`` advancing ``R`` copies of ``controller`` at once: ``step(S, y, r)`` with
+    ``y``, ``r`` of shape (R,) returns ``(u, S')``. A :class:`DelayedOutputController` is stepped as
+    columns with its own operation order (the same bits as R scalar calls); any other controller is
+    called once per run."""
+    from synthesis.delayed_output import DelayedOutputController
+
+    if type(controller) is DelayedOutputController:
+        s = controller.structure
+        m, nd, h, T, k = s.n_integrators, s.n_delays, s.h, s.T, controller._k
+
+        def step(S, y, r):
+            u = k[0] * y
+            for i in range(1, nd + 1):
+                u = u + k[i] * S[:, m + i * h - 1]
+            for j in range(m):
+                u = u + k[nd + 1 + j] * S[:, j]
+            nxt = np.empty_like(S)
+            for j in range(m - 1):
+                nxt[:, j] = S[:, j] + T * S[:, j + 1]
+            nxt[:, m - 1] = S[:, m - 1] + T * (y - r)
+            if s.buffer_length:
+                nxt[:, m] = y
+                nxt[:, m + 1 :] = S[:, m:-1]
+            return -u, nxt
+
+        def init(y):
+            return np.array([controller.initial_state(v) for v in y])
+
+        return init, step
+
+    def init(y):
+        return [controller.initial_state(v) for v in y]
+
+    def step(S, y, r):
+        out = [controller.step(st, yy, rr) for st, yy, rr in zip(S, y.tolist(), r.tolist(), strict=True)]
+        return np.array([o[0] for o in out], float), [o[1] for o in out]
+
+    return init, step
+
+
+def simulate_batch(
+    plants,
+    controller,
+    reference,
+    t_final: float,
+    *,
+    disturbance: float = 0.0,
+    saturation: float | None = None,
+    quantization: float | None = None,
+    adc_quantization: float | None = None,
+    sensor_lag: float | None = None,
+    friction: bool = True,
+    x0=None,
+    max_substep: float | None = None,
+) -> list[Solution]:
+    """:func:`simulate` (``Exact`` solver) of one controller on many plants in lockstep.
+
+    The sample intervals in which no friction event can occur (the quick test of the scalar
+    path) are advanced for all runs at once; the others go through the scalar event code run by
+    run, so each result equals ``simulate(plants[i], ...)`` to round-off (a decision within
+    round-off of an event boundary may differ). For Monte-Carlo runs over plant parameters.
+    All plants need the same state, input and friction-element structure. Options are those of
+    :func:`simulate` that act per sample: a constant ``disturbance`` (N·m), no computational
+    delay, no ``output_dt``. ``stats.wall_time_s`` is the batch wall time divided by the runs.
+
+    Returns
+    -------
+    list of Solution
+        One per plant, in order.
+    """
+    wall0 = time.perf_counter()
+    plants = list(plants)
+    R = len(plants)
+    if R == 0:
+        return []
+    T = float(controller.T)
+    solver = Exact(max_substep)
+    hybs = [_Hybrid(p, friction, sensor_lag, max_substep) for p in plants]
+    h0 = hybs[0]
+    n, N, ne = h0.n, h0.N, len(h0.elements)
+    if any((h.n, h.N, len(h.elements)) != (n, N, ne) for h in hybs):
+        raise ValueError("simulate_batch needs plants of one structure (states, friction elements)")
+    d0 = float(disturbance)
+    runs = [_Run(h, None, record=False) for h in hybs]
+    K = int(np.floor(t_final / T + 1e-9))
+
+    Z = np.zeros((R, N))
+    if x0 is not None:
+        Z[:, :n] = np.asarray(x0, float).ravel()
+    Cs = np.array([h.C for h in hybs])
+    if sensor_lag:
+        Z[:, n] = np.einsum("ri,ri->r", Cs, Z[:, :n])
+    Z[:, h0.i1] = 1.0
+    Z[:, h0.iD] = d0
+    modes = []
+    for r, (hyb, run) in enumerate(zip(hybs, runs, strict=True)):
+        z = Z[r]
+        key0 = hyb.resolve(z)
+        run._log(tuple(1 for _ in key0), key0, 0.0)
+        run.events.clear()
+        run.n_events = 0
+        mode = hyb.mode(key0)
+        z[mode.stuck_vidx] = 0.0
+        modes.append(mode)
+    key0s = [m.key for m in modes]
+
+    # quick-test rows and interval exponential of each run's current mode; rows padded with the
+    # constant state (value 1 > 0) so one reduction serves all runs
+    n_sub_max = max(max(1, int(np.ceil(T / h.h_max - 1e-9))) for h in hybs)
+    q_rows = max(1, 2 * ne * (3 * n_sub_max + 1))
+    pad = np.zeros(N)
+    pad[h0.i1] = 1.0
+    Qcur = np.tile(pad, (R, q_rows, 1))
+    Ecur = np.zeros((R, N, N))
+    Mask = np.zeros((R, ne), bool)
+    stale = set(range(R))
+
+    def load(r):
+        m = modes[r]
+        g = m.grids.get(T) or hybs[r].grid(m, T)
+        Q = g[5] if m.n_ev else pad[None, :]
+        Qcur[r, : Q.shape[0]] = Q
+        Qcur[r, Q.shape[0] :] = pad
+        Ecur[r] = g[3]
+        Mask[r] = m.stuck_mask
+
+    Czs = np.zeros((R, N))
+    Czs[:, :n] = Cs
+    ts = np.arange(K + 1) * T
+    xs = np.empty((K + 1, R, n))
+    ymeas = np.empty((K + 1, R))
+    ucmd = np.empty((K + 1, R))
+    uapp = np.empty((K + 1, R))
+    rs = np.asarray(reference(ts), float) * np.ones(K + 1)
+    stuck_s = np.zeros((K + 1, R, ne), bool)
+    c_init, c_step = _batch_controller(controller, R)
+    cstate = None
+    iu = h0.iu
+    for k in range(K + 1):
+        for r in stale:
+            load(r)
+        stale.clear()
+        xs[k] = Z[:, :n]
+        stuck_s[k] = Mask
+        ym = Z[:, n].copy() if sensor_lag else np.einsum("rj,rj->r", Czs, Z)
+        if adc_quantization:
+            ym = np.round(ym / adc_quantization) * adc_quantization
+        ymeas[k] = ym
+        if cstate is None:
+            cstate = c_init(ym)
+        u, cstate = c_step(cstate, ym, np.full(R, rs[k]))
+        ucmd[k] = u
+        if quantization:
+            u = np.round(u / quantization) * quantization
+        if saturation is not None:
+            u = np.minimum(np.maximum(u, -saturation), saturation)
+        uapp[k] = u
+        if k == K:
+            break
+        Z[:, iu] = u
+        quick = np.einsum("rqj,rj->rq", Qcur, Z).min(axis=1) > 0
+        Znew = np.einsum("rij,rj->ri", Ecur, Z)
+        tk = k * T
+        for r in np.flatnonzero(~quick).tolist():
+            z, m = runs[r].advance_exact(Z[r].copy(), modes[r], tk, T)
+            Znew[r] = z
+            if m is not modes[r]:
+                modes[r] = m
+                stale.add(r)
+        Z = Znew
+
+    wall = (time.perf_counter() - wall0) / R
+    out = []
+    for r, (hyb, run, p) in enumerate(zip(hybs, runs, plants, strict=True)):
+        stats = SimulationStats(
+            solver=solver.name,
+            n_samples=K + 1,
+            n_friction_events=run.n_events,
+            n_stick_intervals=run.n_stick,
+            n_matrix_exponentials=hyb.n_expm,
+            substeps_per_interval=hyb.grid(hyb.mode(key0s[r]), T)[0],
+            wall_time_s=wall,
+        )
+        x = xs[:, r].copy()
+        out.append(
+            Solution(
+                t=ts,
+                x=x,
+                y=x @ hyb.C,
+                u=uapp[:, r].copy(),
+                r=rs,
+                sample_times=ts,
+                stats=stats,
+                u_command=ucmd[:, r].copy(),
+                y_measured=ymeas[:, r].copy(),
+                stuck=stuck_s[:, r].copy(),
+                events=tuple(run.events),
+                friction_names=tuple(e.name for e in hyb.elements),
+                state_names=tuple(p.state_names),
+                T=T,
+                computational_delay=0.0,
+            )
+        )
+    return out
