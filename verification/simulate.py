@@ -170,6 +170,8 @@ class _Mode:
     def __post_init__(self):
         self.n_ev = self.Phi.shape[0]
         self.PhiPhiM_T = np.vstack([self.Phi, self.PhiM]).T.copy()
+        self.Phi_T = self.Phi.T.copy()
+        self.absPhi, self.absPhiM = np.abs(self.Phi), np.abs(self.PhiM)
 
 
 class _Hybrid:
@@ -351,9 +353,10 @@ def expm_small(A: np.ndarray) -> np.ndarray:
     s = max(0, int(np.ceil(np.log2(nrm / 0.25)))) if nrm > 0.25 else 0
     X = A / (2.0**s)
     n = A.shape[0]
-    E = np.eye(n)
+    eye = np.eye(n)
+    E = eye
     for k in range(18, 0, -1):  # Horner: I + X/1 (I + X/2 (I + ...))
-        E = np.eye(n) + (X @ E) / k
+        E = eye + (X @ E) / k
     for _ in range(s):
         E = E @ E
     return E
@@ -398,6 +401,10 @@ def _earliest_root(C: np.ndarray):
     g = P @ C
     dg = P[:, : K - 1] @ dC
     ga, gb, da, db = g[:-1], g[1:], dg[:-1], dg[1:]
+    if g[1:].min() > 0:  # no sign change: only a dip (slope - then +) can hide a root
+        dips = (da < 0) & (db > 0)
+        if not dips.any():
+            return None
     h = _SIG[1]
     cross = (ga > 0) & (gb <= 0)
     dip = (ga > 0) & (gb > 0) & (da < 0) & (db > 0) & (np.minimum(ga + da * h, gb - db * h) < 0)
@@ -481,13 +488,14 @@ class _Run:
         return new
 
     # ---- exact strategy
-    def advance_exact(self, z, mode: _Mode, t0: float, L: float, check: bool = True):
+    def advance_exact(self, z, mode: _Mode, t0: float, L: float, check: bool = True, quick: bool = True):
         """Advance ``L`` s from ``t0``; ``check``: first make sure a stuck mode still holds after
-        an input jump (done here, after the quick test, because that test covers it)."""
+        an input jump (done here, after the quick test, because that test covers it); ``quick``
+        False: the caller already found that the quick test fails."""
         hyb = self.h
         N = hyb.N
         g = mode.grids.get(L) or hyb.grid(mode, L)
-        if not mode.n_ev or (g[5] @ z).min() > 0:
+        if not mode.n_ev or (quick and (g[5] @ z).min() > 0):
             return g[3] @ z, mode
         if check and mode.stuck:
             new = self.check_inputs(z, mode, t0)
@@ -537,20 +545,23 @@ class _Run:
             if TS is None:
                 TS = self.h.taylor(mode, L)
             V = (TS @ z).reshape(-1, N)
-            V *= ((rem / L) ** np.arange(V.shape[0]))[:, None]
+            if done:  # (rem / L)**k is exactly 1 on the first pass
+                V *= ((rem / L) ** np.arange(V.shape[0]))[:, None]
             if not mode.n_ev:
                 z = V.sum(axis=0)
                 break
             g0 = mode.Phi @ z
-            tol = 1e-12 * (np.abs(mode.Phi) @ np.abs(z) + 1e-300)
-            # a row sitting at 0 may start with a round-off slope (just broken away): only a
-            # clearly negative slope means the mode is already left
-            dtol = 1e-9 * (np.abs(mode.PhiM) @ np.abs(z) + 1e-300)
-            neg = np.flatnonzero((g0 < -tol) | ((g0 <= 0) & (mode.PhiM @ z < -dtol)))
-            if neg.size:  # missed or inherited sign: resolve here
-                z, mode = self.event(z, mode, int(neg[0]), ta + done)
-                continue
-            hit = _earliest_root(V @ mode.Phi.T)
+            if g0.min() <= 0:
+                az = np.abs(z)
+                tol = 1e-12 * (mode.absPhi @ az + 1e-300)
+                # a row sitting at 0 may start with a round-off slope (just broken away): only a
+                # clearly negative slope means the mode is already left
+                dtol = 1e-9 * (mode.absPhiM @ az + 1e-300)
+                neg = np.flatnonzero((g0 < -tol) | ((g0 <= 0) & (mode.PhiM @ z < -dtol)))
+                if neg.size:  # missed or inherited sign: resolve here
+                    z, mode = self.event(z, mode, int(neg[0]), ta + done)
+                    continue
+            hit = _earliest_root(V @ mode.Phi_T)
             if hit is None:
                 z = V.sum(axis=0)
                 break
@@ -1015,7 +1026,7 @@ def simulate_batch(
         Znew = np.einsum("rij,rj->ri", Ecur, Z)
         tk = k * T
         for r in np.flatnonzero(~quick).tolist():
-            z, m = runs[r].advance_exact(Z[r].copy(), modes[r], tk, T)
+            z, m = runs[r].advance_exact(Z[r].copy(), modes[r], tk, T, quick=False)
             Znew[r] = z
             if m is not modes[r]:
                 modes[r] = m
