@@ -17,14 +17,26 @@ paper (zero by default).
 Parasitic dynamics. The paper's identified transfer functions are in its reference [10] (Kang, Kao, Boals,
 Horowitz 1988), which we do not have; the paper states only their orders (first-order actuators,
 third-order position sensors, seventh- and tenth-order velocity sensors for the base and second axis)
-and μ = 7.55e-4 s, the inverse of the smallest real-part magnitude among their eigenvalues.
-:func:`surrogate_parasitics` ships a documented surrogate that satisfies exactly these statements and
-nothing more: every block has unit DC gain, no zeros, and the maximally flat (Butterworth) pole pattern of
-its stated order placed so that *its own* slowest pole has real part −1/μ. So every component is "as slow
-as the paper allows" and has the same low-frequency group delay μ (for a Butterworth filter the DC group
-delay equals 1/(smallest real-part magnitude)); the loop sees about 2μ of delay in each velocity path
-(actuator + velocity sensor). A spec may supply its own transfer functions instead
-(:class:`TransferFunction` lists of coefficients in s).
+and μ = 7.55e-4 s, the inverse of the smallest real-part magnitude among their eigenvalues, i.e. every
+parasitic pole has |Re λ| ≥ 1/μ. :func:`surrogate_parasitics` ships two documented surrogates that satisfy
+exactly these statements (unit DC gain, no zeros, the stated orders, the slowest pole of every block at
+real part −1/μ) and differ in where the other poles go:
+
+- ``"butterworth"`` (default): the maximally flat pattern of each block's order. Each block then has DC
+  group delay μ (for a Butterworth filter it equals 1/(smallest |Re|)), so the loop sees about 2μ of
+  delay in each velocity path (actuator + velocity sensor).
+- ``"repeated"``: every pole at exactly −1/μ, ``1/(μ s + 1)^n``. Among all-pole unit-DC-gain blocks whose
+  poles have |Re λ| ≥ 1/μ it has the most phase lag at every frequency: a real pole at −a lags by
+  atan(ω/a), which falls as a grows; a pair −σ ± jβ lags by atan((ω−β)/σ) + atan((ω+β)/σ), which falls
+  as β grows (its β-derivative is ∝ 1/(1+((ω+β)/σ)²) − 1/(1+((ω−β)/σ)²) ≤ 0 for ω, β ≥ 0) and is
+  2 atan(ω/σ) ≤ 2 atan(ωμ) at β = 0. So its lag n·atan(ωμ) bounds every such block's (a bound on
+  phase, not on gain: a lightly damped pair can have more gain near its resonance). It is the worst
+  case the paper's statement allows, with DC group delay nμ per block (8μ and 11μ in the base and
+  second-axis velocity paths, actuator + sensor). It contradicts the paper's experiment: with it the
+  Fig. 5 design is unstable at the real arm's μ (examples/kang_scara.md), so the identified blocks must
+  lag less than this bound.
+
+A spec may supply its own transfer functions instead (:class:`TransferFunction` lists of coefficients in s).
 """
 
 from __future__ import annotations
@@ -34,6 +46,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 MU_PAPER = 7.55e-4  # s, singular-perturbation parameter of the real Berkeley/NSK arm (paper, section 5)
+DEFAULT_PATTERN = "butterworth"  # surrogate pole pattern (module docstring)
 
 
 @dataclass(frozen=True)
@@ -71,6 +84,7 @@ class TransferFunction:
 
     num: tuple[float, ...]
     den: tuple[float, ...]
+    exact_poles: tuple[complex, ...] | None = None  # the roots of den when known exactly (from_poles)
 
     def __post_init__(self):
         num = tuple(float(c) for c in np.trim_zeros(np.atleast_1d(np.asarray(self.num, float)), "f"))
@@ -81,6 +95,11 @@ class TransferFunction:
             raise ValueError("transfer function must be proper")
         object.__setattr__(self, "num", num or (0.0,))
         object.__setattr__(self, "den", den)
+        if self.exact_poles is not None:
+            ep = tuple(complex(x) for x in self.exact_poles)
+            if len(ep) != len(den) - 1:
+                raise ValueError("exact_poles must list every root of den")
+            object.__setattr__(self, "exact_poles", ep)
 
     @property
     def order(self) -> int:
@@ -88,7 +107,29 @@ class TransferFunction:
 
     @property
     def poles(self) -> np.ndarray:
-        return np.roots(self.den)
+        # np.roots splits an n-fold root by ~eps^(1/n) (3 % for n = 10), which would move μ
+        return np.array(self.exact_poles) if self.exact_poles is not None else np.roots(self.den)
+
+    @property
+    def zeros(self) -> np.ndarray:
+        return np.roots(self.num) if len(self.num) > 1 else np.zeros(0)
+
+    def zpk(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(zeros, poles, gain)`` with ``G(s) = gain·prod(s − z)/prod(s − p)``."""
+        return self.zeros, self.poles, float(self.num[0] / self.den[0])
+
+    def phase_lag(self, w) -> np.ndarray:
+        """Continuous phase lag ``−arg G(jω)`` at ``w`` (rad/s), rad: a sum of per-factor angles."""
+        s = 1j * np.atleast_1d(np.asarray(w, float))
+        z, p, _ = self.zpk()
+        lag = np.sum(np.angle(s[:, None] - p[None, :]), axis=1)
+        return lag - np.sum(np.angle(s[:, None] - z[None, :]), axis=1)
+
+    def frequency_response(self, w) -> np.ndarray:
+        """``G(jω)`` at ``w`` (rad/s), evaluated from the factored form (exact for repeated poles)."""
+        s = 1j * np.atleast_1d(np.asarray(w, float))
+        z, p, k = self.zpk()
+        return k * np.prod(s[:, None] - z[None, :], axis=1) / np.prod(s[:, None] - p[None, :], axis=1)
 
     @property
     def dc_gain(self) -> float:
@@ -105,15 +146,14 @@ class TransferFunction:
         A cascade of first/second-order sections, each realised in its own frequency units, so that a
         10th-order sensor with 1e4 rad/s poles stays well conditioned (its companion form would not).
         """
-        A, B, C, D = _cascade(
-            np.roots(self.num) if len(self.num) > 1 else np.zeros(0), self.poles, self.num[0] / self.den[0]
-        )
+        A, B, C, D = _cascade(self.zeros, self.poles, self.num[0] / self.den[0])
         return A / scale, B / scale, C, D
 
     @classmethod
     def from_poles(cls, poles, dc_gain: float = 1.0) -> TransferFunction:
-        den = np.real(np.poly(np.asarray(poles, complex)))
-        return cls((dc_gain * den[-1],), tuple(den))
+        p = np.asarray(poles, complex)
+        den = np.real(np.poly(p))
+        return cls((dc_gain * den[-1],), tuple(den), tuple(p))
 
 
 def _sections(roots) -> list[np.ndarray]:
@@ -182,6 +222,14 @@ def butterworth_poles(order: int, slowest_real_part: float) -> np.ndarray:
     return unit * slowest_real_part / np.sin(np.pi / (2 * order))
 
 
+def repeated_poles(order: int, slowest_real_part: float) -> np.ndarray:
+    """``order`` real poles all at ``−slowest_real_part`` (rad/s): ``1/(s/a + 1)^order``."""
+    return np.full(order, -float(slowest_real_part), complex)
+
+
+POLE_PATTERNS = {"repeated": repeated_poles, "butterworth": butterworth_poles}
+
+
 @dataclass(frozen=True)
 class ParasiticDynamics:
     """Per-joint actuator (command → torque), position-sensor and velocity-sensor transfer functions."""
@@ -204,19 +252,23 @@ class ParasiticDynamics:
         return 1.0 / min(np.min(np.abs(g.poles.real)) for _, _, g in self.blocks())
 
 
-def surrogate_parasitics(mu: float = MU_PAPER, orders=((1, 1), (3, 3), (7, 10))) -> ParasiticDynamics:
-    """The documented surrogate (module docstring): Butterworth blocks, each slowest pole at −1/μ.
+def surrogate_parasitics(
+    mu: float = MU_PAPER, orders=((1, 1), (3, 3), (7, 10)), pattern: str = DEFAULT_PATTERN
+) -> ParasiticDynamics:
+    """The documented surrogate (module docstring): unit-DC-gain all-pole blocks, slowest pole at −1/μ.
 
     ``orders`` = ((actuator 1, 2), (position sensor 1, 2), (velocity sensor 1, 2)), the paper's orders.
+    ``pattern``: ``"repeated"`` (every pole at −1/μ, the most phase lag the paper's statement allows)
+    or ``"butterworth"`` (maximally flat, each block's slowest pole at −1/μ).
     """
+    if pattern not in POLE_PATTERNS:
+        raise ValueError(f"unknown pole pattern {pattern!r}; known: {', '.join(POLE_PATTERNS)}")
+    poles = POLE_PATTERNS[pattern]
     a, p, v = orders
-    make = [
-        tuple(TransferFunction.from_poles(butterworth_poles(n, 1.0 / mu)) for n in pair) for pair in (a, p, v)
-    ]
-    return ParasiticDynamics(
-        *make,
-        note=f"surrogate: unit-DC-gain Butterworth blocks, each block's slowest pole at -1/mu, mu={mu:g} s",
-    )
+    make = [tuple(TransferFunction.from_poles(poles(n, 1.0 / mu)) for n in pair) for pair in (a, p, v)]
+    what = {"repeated": "every pole at -1/mu", "butterworth": "Butterworth, slowest pole at -1/mu"}
+    note = f"surrogate '{pattern}': unit-DC-gain blocks, {what[pattern]}, mu={mu:g} s"
+    return ParasiticDynamics(*make, note=note)
 
 
 @dataclass(frozen=True)

@@ -57,9 +57,9 @@ class PickAndPlace:
 def _blocks(robot: KangScara):
     par = robot.parasitics
     return {
-        "actuator": [g.state_space() for g in par.actuator],
-        "position_sensor": [g.state_space() for g in par.position_sensor],
-        "velocity_sensor": [g.state_space() for g in par.velocity_sensor],
+        "actuator": [g.zpk() for g in par.actuator],
+        "position_sensor": [g.zpk() for g in par.position_sensor],
+        "velocity_sensor": [g.zpk() for g in par.velocity_sensor],
     }
 
 
