@@ -1,13 +1,15 @@
 # Kang, Horowitz, Leitmann, "Robust Deterministic Control for Robotic Manipulators with Uncertainties".
 # Berkeley/NSK two-link direct-drive SCARA (Table 1 = plants/kang_scara.py defaults), the paper's
 # discretised-control design (section 5): 8 ms sampling, 3.8 ms computational delay.
-# Parasitic dynamics: the documented surrogate of plants/kang_scara.py (the identified transfer functions
+# Parasitic dynamics: a documented surrogate of plants/kang_scara.py (the identified transfer functions
 # are in the paper's reference [10]); supply your own under plant.parasitics (num/den in s, per joint).
 name: Kang SCARA, discretised robust deterministic control
 plant:
   model: kang_scara
   parameters: {}
   payload_range: [0.0, 6.81]   # kg
+  surrogate: butterworth       # or 'repeated' (every pole at -1/mu: the worst phase lag the paper's
+                               # statement allows; it makes this arm unstable at its own mu, see .md)
 sample_time: 0.008             # s
 method:
   kind: robust_deterministic

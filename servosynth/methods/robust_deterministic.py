@@ -9,7 +9,14 @@ from typing import Literal
 import numpy as np
 from pydantic import Field, field_validator
 
-from plants.kang_scara import MU_PAPER, KangScara, KangScaraParameters, TransferFunction, surrogate_parasitics
+from plants.kang_scara import (
+    DEFAULT_PATTERN,
+    MU_PAPER,
+    KangScara,
+    KangScaraParameters,
+    TransferFunction,
+    surrogate_parasitics,
+)
 from plants.kang_scara import ParasiticDynamics as _PD
 from servosynth.spec_base import StrictModel, as_matrix
 from synthesis.robust_deterministic import ControlLaw, design, frozen_forms, khalil_mu_bound
@@ -38,6 +45,12 @@ class KangPlantSpec(StrictModel):
     parameters: dict[str, float] = Field(default_factory=dict)
     payload_range: tuple[float, float] = (0.0, 6.81)
     parasitics: ParasiticSpec | None = None
+    surrogate: Literal["butterworth", "repeated"] = Field(
+        DEFAULT_PATTERN,
+        description="pole pattern of the documented surrogate used when `parasitics` is absent: "
+        "'butterworth' (each block's slowest pole at -1/μ) or 'repeated' (every pole at -1/μ, the most "
+        "phase lag the paper's statement on μ allows)",
+    )
 
     @field_validator("parameters")
     @classmethod
@@ -50,7 +63,7 @@ class KangPlantSpec(StrictModel):
     def build(self) -> KangScara:
         params = KangScaraParameters(**{**self.parameters, "payload_mass_max": self.payload_range[1]})
         if self.parasitics is None:
-            par = surrogate_parasitics()
+            par = surrogate_parasitics(pattern=self.surrogate)
         else:
             p = self.parasitics
 
