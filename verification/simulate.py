@@ -392,6 +392,31 @@ def _horner(x: float, c: list) -> float:
     return r
 
 
+def _bracketed_root(c: list, a: float, b: float, pa: float, pb: float) -> float:
+    """Root in ``[a, b]`` of the polynomial ``c`` (ascending) with ``pa = p(a) > 0 > pb = p(b)``:
+    Newton steps on ``p`` and ``p'`` by one Horner pass, kept inside the shrinking bracket
+    (bisection otherwise), until a step is below ``1e-16 + 2e-16 |x|``."""
+    x = a + pa * (b - a) / (pa - pb)  # secant start
+    for _ in range(200):
+        p, dp = c[-1], 0.0
+        for ck in c[-2::-1]:
+            dp = dp * x + p
+            p = p * x + ck
+        if p == 0.0:
+            return x
+        if p > 0.0:
+            a = x
+        else:
+            b = x
+        xn = x - p / dp if dp != 0.0 else 0.5 * (a + b)
+        if not a <= xn <= b:
+            xn = 0.5 * (a + b)
+        if abs(xn - x) <= 1e-16 + 2e-16 * abs(x) or b - a <= 1e-16 + 2e-16 * abs(x):
+            return xn
+        x = xn
+    return x
+
+
 def _earliest_root(C: np.ndarray):
     """Earliest ``(sigma, j)`` in (0, 1] where polynomial ``j`` (coefficients ``C[:, j]``,
     ascending, positive just after 0) reaches 0, or None."""
@@ -425,7 +450,7 @@ def _earliest_root(C: np.ndarray):
             b, gb_ = sm, fm
         else:
             gb_ = gb[p, j]
-        s = brentq(_horner, a, b, args=(c,), xtol=1e-16, rtol=1e-15) if gb_ < 0 else b
+        s = _bracketed_root(c, a, b, ga[p, j], gb_) if gb_ < 0 else b
         if best is None or s < best[0]:
             best = (s, int(j))
     return best
