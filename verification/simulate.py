@@ -172,6 +172,7 @@ class _Mode:
         self.PhiPhiM_T = np.vstack([self.Phi, self.PhiM]).T.copy()
         self.Phi_T = self.Phi.T.copy()
         self.absPhi, self.absPhiM = np.abs(self.Phi), np.abs(self.PhiM)
+        self.stuck_levels_list = self.stuck_levels.tolist()
 
 
 class _Hybrid:
@@ -203,6 +204,7 @@ class _Hybrid:
         self.C = C[0]
         self.lag = sensor_lag
         self._modes: dict[tuple[int, ...], _Mode] = {}
+        self._cands: dict[tuple, list] = {}  # candidate modes per option pattern, fewest sliding first
         rho = float(np.max(np.abs(np.linalg.eigvals(A)))) if n else 0.0
         if sensor_lag:
             rho = max(rho, 1.0 / sensor_lag)
@@ -310,9 +312,10 @@ class _Hybrid:
         rest elements accelerating the way they slide), else a positive violation measure."""
         m = self.mode(key)
         viol = 0.0
-        if m.stuck:
-            lam = m.Lam @ z
-            viol += float(np.sum(np.maximum(np.abs(lam) - m.stuck_levels, 0.0) / m.stuck_levels))
+        for lam, lev in zip((m.Lam @ z).tolist(), m.stuck_levels_list, strict=True):
+            e = abs(lam) - lev
+            if e > 0.0:
+                viol += e / lev
         for v, s, row, scale in m.sliding:
             if z[v] == 0.0:
                 a = s * (row @ z)
@@ -332,7 +335,11 @@ class _Hybrid:
                 opts.append((0, 1, -1))
             else:
                 opts.append((1 if v > 0 else -1,))
-        cands = sorted(itertools.product(*opts), key=lambda k: sum(1 for s in k if s))
+        cands = self._cands.get(tuple(opts))
+        if cands is None:
+            cands = self._cands[tuple(opts)] = sorted(
+                itertools.product(*opts), key=lambda k: sum(1 for s in k if s)
+            )
         best, best_v = None, np.inf
         for key in cands:
             v = self.consistent_violation(key, z)
