@@ -392,7 +392,13 @@ def _nlp_once(joint, K_D1, K_D2, step, overshoot_tol, J, K_theta, K_I0, t_final,
     nlp = {"x": y, "f": -y, "g": ca.vertcat(*th, *M)}
     lbg = np.r_[np.full(n, -np.inf), np.full(n, -1.0)]
     ubg = np.r_[np.zeros(n), np.ones(n)]
-    opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0, "ipopt.tol": 1e-10}
+    opts = {
+        "ipopt.print_level": 0,
+        "ipopt.sb": "yes",
+        "print_time": 0,
+        "ipopt.tol": 1e-10,
+        "show_eval_warnings": False,
+    }
     S = ca.nlpsol("S", "ipopt", nlp, opts)
     sol = S(x0=0.0, lbx=-10.0, ubx=10.0, lbg=lbg, ubg=ubg)
     st = S.stats()
