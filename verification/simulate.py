@@ -287,17 +287,20 @@ class _Hybrid:
             blocks = [np.eye(self.N), E]
             for _ in range(n_sub - 1):
                 blocks.append(E @ blocks[-1])
-            PP = mode.PhiPhiM_T.T
-            W = np.vstack([PP @ b for b in blocks])
+            Bk = np.array(blocks)
+            N = self.N
+            W = (mode.PhiPhiM_T.T @ Bk).reshape(-1, N)
             # quick test: event values at all grid points and both tangents of every substep
             # positive => no event in the interval (a subset of the full test below)
             Ph, PhM = mode.Phi, mode.PhiM
-            Q = np.vstack(
-                [Ph @ b for b in blocks]
-                + [(Ph + h * PhM) @ b for b in blocks[:-1]]
-                + [(Ph - h * PhM) @ b for b in blocks[1:]]
+            Q = np.concatenate(
+                [
+                    (Ph @ Bk).reshape(-1, N),
+                    ((Ph + h * PhM) @ Bk[:-1]).reshape(-1, N),
+                    ((Ph - h * PhM) @ Bk[1:]).reshape(-1, N),
+                ]
             )
-            g = mode.grids[L] = (n_sub, h, np.vstack(blocks), blocks[-1], W, Q)
+            g = mode.grids[L] = (n_sub, h, Bk.reshape(-1, N), blocks[-1], W, Q)
         return g
 
     def taylor(self, mode: _Mode, h: float) -> np.ndarray:
