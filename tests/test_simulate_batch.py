@@ -1,0 +1,81 @@
+"""Lockstep simulation of many plants (simulate_batch) against one-at-a-time simulate()."""
+
+import numpy as np
+import pytest
+
+from plants import kim_flexible_joint
+from synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
+from verification.references import Ramp, Step
+from verification.simulate import simulate, simulate_batch
+
+T = 0.05
+L1 = [2.83, 1.21, -0.045, 0.27, 8.84, 8.67]  # eq (11) of the Kim paper
+
+
+def _plants(n, seed=0):
+    rng = np.random.default_rng(seed)
+    base = kim_flexible_joint()
+    fm, fl = base.friction[0].level, base.friction[1].level
+    J, a, b = rng.uniform(0.1, 0.3, n), rng.uniform(0.5, 1.5, n), rng.uniform(0.5, 1.5, n)
+    return [kim_flexible_joint(J=J[i], Fm=fm * a[i], F=fl * b[i]) for i in range(n)]
+
+
+def _ctrl():
+    return DelayedOutputController(DelayedOutputStructure(T, h=2, n_delays=3, n_integrators=2), L1)
+
+
+class _PlainPI:
+    """A controller simulate_batch cannot vectorise (called run by run)."""
+
+    T = T
+
+    def initial_state(self, y0):
+        return np.zeros(1)
+
+    def step(self, state, y, r):
+        e = r - y
+        return 3.0 * e + 5.0 * state[0], state + T * e
+
+
+def _assert_same(batch, one):
+    assert len(batch) == len(one)
+    for b, s in zip(batch, one, strict=True):
+        np.testing.assert_allclose(b.x, s.x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(b.u, s.u, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(b.y_measured, s.y_measured, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(b.stuck, s.stuck)
+        assert [(e.element, e.kind) for e in b.events] == [(e.element, e.kind) for e in s.events]
+        np.testing.assert_allclose([e.t for e in b.events], [e.t for e in s.events], rtol=0, atol=1e-12)
+        assert b.stats.n_friction_events == s.stats.n_friction_events > 0
+        assert b.stats.n_matrix_exponentials == s.stats.n_matrix_exponentials
+        assert b.stats.substeps_per_interval == s.stats.substeps_per_interval
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {},
+        {"sensor_lag": 0.01, "disturbance": 0.05},
+        {"saturation": 3.0, "quantization": 1e-3, "adc_quantization": 1e-4},
+    ],
+)
+def test_batch_equals_one_at_a_time(kw):
+    plants, ctrl = _plants(6), _ctrl()
+    _assert_same(
+        simulate_batch(plants, ctrl, Step(0.2), 15.0, **kw),
+        [simulate(p, ctrl, Step(0.2), 15.0, **kw) for p in plants],
+    )
+
+
+def test_batch_generic_controller_and_ramp():
+    plants, ctrl = _plants(3, seed=1), _PlainPI()
+    _assert_same(
+        simulate_batch(plants, ctrl, Ramp(0.05), 10.0),
+        [simulate(p, ctrl, Ramp(0.05), 10.0) for p in plants],
+    )
+
+
+def test_batch_rejects_mixed_structures():
+    plants = _plants(2)
+    with pytest.raises(ValueError, match="one structure"):
+        simulate_batch([plants[0], plants[1].without_friction()], _ctrl(), Step(0.2), 1.0)
