@@ -313,7 +313,7 @@ class _Hybrid:
     def consistent_violation(self, key, z) -> float:
         """0 when ``key`` is a consistent mode at ``z`` (stuck torques within levels, sliding-from-
         rest elements accelerating the way they slide), else a positive violation measure."""
-        m = self.mode(key)
+        m = self._modes.get(key) or self.mode(key)
         viol = 0.0
         for lam, lev in zip((m.Lam @ z).tolist(), m.stuck_levels_list, strict=True):
             e = abs(lam) - lev
@@ -391,6 +391,7 @@ def _taylor_stack(M: np.ndarray, h: float) -> np.ndarray:
 
 _SIG = np.linspace(0.0, 1.0, 17)
 _SIG_POW = _SIG[:, None] ** np.arange(121)
+_K = np.arange(200.0)  # exponents and derivative factors of the Taylor polynomials
 
 
 def _horner(x: float, c: list) -> float:
@@ -432,7 +433,7 @@ def _earliest_root(C: np.ndarray):
     ascending, positive just after 0) reaches 0, or None."""
     K = C.shape[0]
     P = _SIG_POW[:, :K]
-    dC = C[1:] * np.arange(1, K)[:, None]
+    dC = C[1:] * _K[1:K, None]
     g = P @ C
     dg = P[:, : K - 1] @ dC
     ga, gb, da, db = g[:-1], g[1:], dg[:-1], dg[1:]
@@ -581,7 +582,7 @@ class _Run:
                 TS = self.h.taylor(mode, L)
             V = (TS @ z).reshape(-1, N)
             if done:  # (rem / L)**k is exactly 1 on the first pass
-                V *= ((rem / L) ** np.arange(V.shape[0]))[:, None]
+                V *= ((rem / L) ** _K[: V.shape[0]])[:, None]
             if not mode.n_ev:
                 z = V.sum(axis=0)
                 break
@@ -601,7 +602,7 @@ class _Run:
                 z = V.sum(axis=0)
                 break
             best, best_row = hit
-            z = (best ** np.arange(V.shape[0])) @ V
+            z = (best ** _K[: V.shape[0]]) @ V
             done += best * rem
             z, mode = self.event(z, mode, best_row, ta + done)
         return z, mode
