@@ -79,3 +79,20 @@ def test_batch_rejects_mixed_structures():
     plants = _plants(2)
     with pytest.raises(ValueError, match="one structure"):
         simulate_batch([plants[0], plants[1].without_friction()], _ctrl(), Step(0.2), 1.0)
+
+
+def test_repeat_runs_on_one_plant_reuse_its_modes_exactly():
+    plant, ctrl = _plants(1, seed=2)[0], _ctrl()
+    other = DelayedOutputController(ctrl.structure, [2.5, 1.0, 0.0, 0.2, 7.0, 6.0])
+    first = simulate(plant, ctrl, Step(0.2), 10.0)
+    simulate(plant, other, Step(0.2), 10.0, computational_delay=0.01)
+    again = simulate(plant, ctrl, Step(0.2), 10.0)
+    fresh = simulate(_plants(1, seed=2)[0], ctrl, Step(0.2), 10.0)
+    np.testing.assert_array_equal(again.x, first.x)
+    np.testing.assert_array_equal(again.x, fresh.x)
+    assert first.stats.n_matrix_exponentials > 0 and again.stats.n_matrix_exponentials == 0
+    # a plant changed in place is not served from the cache
+    plant.friction[1].column[1] *= 2.0
+    changed = simulate(plant, ctrl, Step(0.2), 10.0)
+    assert changed.stats.n_matrix_exponentials > 0
+    assert np.max(np.abs(changed.x - first.x)) > 1e-6

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import itertools
 import time
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -79,7 +80,8 @@ class SimulationStats:
 
     ``n_friction_events``: mode changes (stick, breakaway, reversal; simultaneous changes count
     once). ``n_stick_intervals``: times an element entered the stuck state, including at t = 0.
-    ``n_matrix_exponentials``: exponentials computed (cached per mode and interval length).
+    ``n_matrix_exponentials``: exponentials computed in this call (cached per mode and interval
+    length, and kept across calls on the same unchanged plant object, so a repeat run counts 0).
     """
 
     solver: str
@@ -351,6 +353,52 @@ class _Hybrid:
             if v < best_v:
                 best, best_v = key, v
         return best
+
+
+_HYBRID_CACHE: dict[tuple, tuple] = {}
+_HYBRID_CACHE_SIZE = 32
+
+
+def _plant_fingerprint(plant: LinearPlant) -> tuple:
+    fr = tuple((e.velocity_index, float(e.level), np.array(e.column, float)) for e in plant.friction)
+    Ed = None if plant.E_disturbance is None else plant.E_disturbance.copy()
+    return plant.A.copy(), plant.B.copy(), plant.C.copy(), Ed, fr
+
+
+def _same_fingerprint(a: tuple, b: tuple) -> bool:
+    def eq(x, y):
+        if isinstance(x, tuple):
+            return (
+                isinstance(y, tuple) and len(x) == len(y) and all(eq(u, v) for u, v in zip(x, y, strict=True))
+            )
+        if x is None or y is None:
+            return x is y
+        if isinstance(x, np.ndarray):
+            return isinstance(y, np.ndarray) and x.shape == y.shape and bool(np.array_equal(x, y))
+        return x == y
+
+    return eq(a, b)
+
+
+def _hybrid_for(plant: LinearPlant, friction: bool, sensor_lag, max_substep) -> _Hybrid:
+    """The plant's :class:`_Hybrid`, reused from an earlier call on the same (unchanged) plant
+    object: its modes, exponentials and Taylor stacks are functions of the plant alone, so reuse
+    gives the same bits."""
+    key = (id(plant), bool(friction), sensor_lag, max_substep)
+    hit = _HYBRID_CACHE.get(key)
+    if hit is not None:
+        ref, fp, hyb = hit
+        if ref() is plant and _same_fingerprint(fp, _plant_fingerprint(plant)):
+            return hyb
+    hyb = _Hybrid(plant, friction, sensor_lag, max_substep)
+    try:
+        ref = weakref.ref(plant)
+    except TypeError:
+        return hyb
+    if len(_HYBRID_CACHE) >= _HYBRID_CACHE_SIZE:
+        _HYBRID_CACHE.pop(next(iter(_HYBRID_CACHE)))
+    _HYBRID_CACHE[key] = (ref, _plant_fingerprint(plant), hyb)
+    return hyb
 
 
 def expm_small(A: np.ndarray) -> np.ndarray:
@@ -746,7 +794,8 @@ def simulate(
         solver = Exact() if affine is not None else Stiff()
     if isinstance(solver, Exact) and affine is None:
         raise ValueError("Exact() needs a constant, Step or Ramp disturbance; use solver=Stiff()")
-    hyb = _Hybrid(plant, friction, sensor_lag, getattr(solver, "max_substep", None))
+    hyb = _hybrid_for(plant, friction, sensor_lag, getattr(solver, "max_substep", None))
+    n_expm0 = hyb.n_expm
     record = output_dt is not None
     run = _Run(hyb, dist, record=record)
     n, na, N = hyb.n, hyb.na, hyb.N
@@ -779,6 +828,7 @@ def simulate(
     uapp = np.empty(K + 1)
     rs = np.asarray(reference(ts), float) * np.ones(K + 1)
     stuck_s = np.zeros((K + 1, len(hyb.elements)), bool)
+    r_list = rs.tolist()  # plain floats for the controller's arithmetic (same bits, less overhead)
     cstate = None
     u_prev = 0.0
     exact = isinstance(solver, Exact)
@@ -808,7 +858,7 @@ def simulate(
         ymeas[k] = ym
         if cstate is None:
             cstate = controller.initial_state(ym)
-        u, cstate = controller.step(cstate, ym, rs[k])
+        u, cstate = controller.step(cstate, ym, r_list[k])
         ucmd[k] = u
         if quantization:
             u = np.round(u / quantization) * quantization
@@ -874,7 +924,7 @@ def simulate(
         n_samples=K + 1,
         n_friction_events=run.n_events,
         n_stick_intervals=run.n_stick,
-        n_matrix_exponentials=hyb.n_expm,
+        n_matrix_exponentials=hyb.n_expm - n_expm0,
         substeps_per_interval=n_sub,
         wall_time_s=time.perf_counter() - wall0,
     )
