@@ -7,14 +7,17 @@ as its users would: ``control.nlsys`` plant with ``-F sign(v)`` friction (it can
 the digital controller in a sample loop over ``input_output_response`` with ``max_step`` 1 ms.
 That loop is slow (minutes for 30 s), so it runs over the first ``pc_horizon`` seconds, which hold
 the breakaway/stick transient; our simulator is timed over the same horizon for the ratio, and over
-30 s on its own. Last printed line: JSON with ``ratio_vs_python_control``, ``monte_carlo_1000_s``
-and ``max_abs_error`` (ours vs the reference over 30 s, volts).
+30 s on its own; single-run times are median CPU seconds (``process_time``), on a new plant object
+each time (a repeat on the same plant reuses its friction modes and is reported beside it).
+``monte_carlo_1000_s`` is wall time on 2 worker processes. Last printed line: JSON with
+``ratio_vs_python_control``, ``monte_carlo_1000_s`` and ``max_abs_error`` (ours vs the reference
+over 30 s, volts).
 
 The Monte-Carlo runs each chunk of samples in lockstep (:func:`verification.simulate.simulate_batch`:
 event-free sample intervals of all runs advanced at once, event intervals by the scalar event code),
 a few chunks per worker of one process pool.
 
-Run: ``python -m benchmarks.bench_simulation`` (about 1-2 minutes on 2 cores).
+Run: ``python -m benchmarks.bench_simulation`` (about 20-40 s on 2 cores).
 """
 
 from __future__ import annotations
@@ -42,11 +45,12 @@ def _controller():
 
 
 def _best_time(fn, repeat):
+    """Median CPU seconds (``process_time``: the machine may be shared) of ``repeat`` calls."""
     ts = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         out = fn()
-        ts.append(time.perf_counter() - t0)
+        ts.append(time.process_time() - t0)
     return float(np.median(ts)), out
 
 
@@ -98,7 +102,7 @@ def _mc_chunk(params):
     return out, time.process_time() - cpu0
 
 
-def monte_carlo(n=1000, workers=2, seed=0, chunks_per_worker=4):
+def monte_carlo(n=1000, workers=2, seed=0, chunks_per_worker=8):
     """``n`` runs of the 30 s step with J ~ U(0.1, 0.3) kg·m² and each friction level scaled by
     U(0.5, 1.5), in ``workers * chunks_per_worker`` lockstep batches on one process pool; returns
     (wall seconds, total worker CPU seconds, per-run results, sample parameters)."""
@@ -127,17 +131,21 @@ def run(pc_horizon: float = 2.0, mc_runs: int = 1000, verbose: bool = True) -> d
     plant, ctrl = kim_flexible_joint(), _controller()
     simulate(plant, ctrl, Step(STEP), 1.0)  # warm imports
 
-    t_ours, sol = _best_time(lambda: simulate(plant, ctrl, Step(STEP), 30.0), 7)
+    # cold: a new plant object each time (no friction modes kept from an earlier call), as a user's
+    # single run; warm: the same plant again (modes, exponentials and Taylor stacks reused)
+    t_ours, sol = _best_time(lambda: simulate(kim_flexible_joint(), ctrl, Step(STEP), 30.0), 7)
+    t_warm, _ = _best_time(lambda: simulate(plant, ctrl, Step(STEP), 30.0), 7)
     tight = Stiff(rtol=1e-11, atol=1e-14, method="DOP853")
     t_ref, ref = _best_time(lambda: simulate(plant, ctrl, Step(STEP), 30.0, solver=tight), 1)
     err = float(np.max(np.abs(sol.y - ref.y)))
     log(
-        f"ours, 30 s: {1e3 * t_ours:.1f} ms ({sol.stats.n_friction_events} friction events), "
+        f"ours, 30 s: {1e3 * t_ours:.1f} ms CPU ({1e3 * t_warm:.1f} ms repeated on the same plant; "
+        f"{sol.stats.n_friction_events} friction events), "
         f"max |y - y_ref| = {err:.2e} V; reference (DOP853 1e-11 + events) {t_ref:.2f} s"
     )
 
     K = int(round(pc_horizon / T))
-    t_ours_h, sol_h = _best_time(lambda: simulate(plant, ctrl, Step(STEP), pc_horizon), 15)
+    t_ours_h, sol_h = _best_time(lambda: simulate(kim_flexible_joint(), ctrl, Step(STEP), pc_horizon), 15)
     err_h = float(np.max(np.abs(sol_h.y - ref.y[: K + 1])))
     t_pc, y_pc = _best_time(lambda: python_control_loop(plant, ctrl, pc_horizon), 1)
     err_pc = float(np.max(np.abs(y_pc - ref.y[: K + 1])))
@@ -145,9 +153,10 @@ def run(pc_horizon: float = 2.0, mc_runs: int = 1000, verbose: bool = True) -> d
     err_pcs = float(np.max(np.abs(y_pcs - ref.y[: K + 1])))
     ratio = t_pc / t_ours_h
     log(
-        f"first {pc_horizon:g} s: ours {1e3 * t_ours_h:.2f} ms (err {err_h:.1e} V); python-control sign/RK45 "
-        f"max_step 1 ms {t_pc:.2f} s (err {err_pc:.1e} V) -> ratio {ratio:.0f}x; python-control tanh(v/1e-3)"
-        f"/LSODA {t_pcs:.2f} s (err {err_pcs:.1e} V, ratio {t_pcs / t_ours_h:.0f}x)"
+        f"first {pc_horizon:g} s, CPU: ours {1e3 * t_ours_h:.2f} ms (err {err_h:.1e} V); "
+        f"python-control sign/RK45 max_step 1 ms {t_pc:.2f} s (err {err_pc:.1e} V) -> ratio {ratio:.0f}x; "
+        f"python-control tanh(v/1e-3)/LSODA {t_pcs:.2f} s (err {err_pcs:.1e} V, "
+        f"ratio {t_pcs / t_ours_h:.0f}x)"
     )
 
     t_mc, cpu_mc, res, P = monte_carlo(mc_runs)
