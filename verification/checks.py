@@ -130,11 +130,13 @@ def steady_state_error(sol, tail: float = 0.2) -> SteadyStateError:
     t_start = t[-1] - tail * (t[-1] - t[0])
     m = t >= t_start
     et = e[m]
+    with np.errstate(over="ignore"):  # a diverged run has an infinite rms, which is the answer
+        rms = float(np.sqrt(np.mean(et**2)))
     return SteadyStateError(
         float(e[-1]),
         float(et.mean()),
         float(np.max(np.abs(et))),
-        float(np.sqrt(np.mean(et**2))),
+        rms,
         float(t_start),
         t,
         e,
