@@ -26,8 +26,10 @@ import json
 import multiprocessing as mp
 import time
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 
 import numpy as np
+import yaml
 
 from plants import kim_flexible_joint
 from synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
@@ -36,7 +38,9 @@ from verification.references import Step
 from verification.simulate import Stiff, simulate, simulate_batch
 
 T = 0.05
-L1 = [2.83, 1.21, -0.045, 0.27, 8.84, 8.67]  # eq (11); the example YAML holds the same values
+# eq (11), read from the example where the paper's numbers live
+_EXAMPLE = yaml.safe_load((Path(__file__).parents[1] / "examples" / "kim_flexible_joint.yaml").read_text())
+L1 = [_EXAMPLE["paper"]["gains"][f"K{i}"] for i in range(1, 7)]
 STEP = 0.2
 
 

@@ -158,7 +158,7 @@ def apply_point(spec_data: dict, point: dict[str, float]) -> tuple[dict, dict]:
             elif name == "payload":
                 if v < 0:
                     raise InputError("--vary payload", "must be >= 0 kg")
-                lo, hi = data["plant"].get("payload_range", [0.0, 6.81])
+                lo, hi = data["plant"].get("payload_range", [0.0, KangScaraParameters().payload_mass_max])
                 data["plant"]["payload_range"] = [min(lo, v), max(hi, v)]
                 opts["payload"] = v
             elif name == "mu_scale":

@@ -1,7 +1,10 @@
 """Lockstep simulation of many plants (simulate_batch) against one-at-a-time simulate()."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+import yaml
 
 from plants import kim_flexible_joint
 from synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
@@ -9,7 +12,9 @@ from verification.references import Ramp, Step
 from verification.simulate import simulate, simulate_batch
 
 T = 0.05
-L1 = [2.83, 1.21, -0.045, 0.27, 8.84, 8.67]  # eq (11) of the Kim paper
+# eq (11), read from the example where the paper's numbers live
+_EXAMPLE = yaml.safe_load((Path(__file__).parents[1] / "examples" / "kim_flexible_joint.yaml").read_text())
+L1 = [_EXAMPLE["paper"]["gains"][f"K{i}"] for i in range(1, 7)]
 
 
 def _plants(n, seed=0):

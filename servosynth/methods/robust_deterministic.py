@@ -43,7 +43,7 @@ class KangPlantSpec(StrictModel):
 
     model: Literal["kang_scara"]
     parameters: dict[str, float] = Field(default_factory=dict)
-    payload_range: tuple[float, float] = (0.0, 6.81)
+    payload_range: tuple[float, float] = (0.0, KangScaraParameters().payload_mass_max)
     parasitics: ParasiticSpec | None = None
     surrogate: Literal["butterworth", "repeated"] = Field(
         DEFAULT_PATTERN,
