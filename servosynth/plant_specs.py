@@ -9,7 +9,7 @@ import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from plants import FrictionElement, KimParameters, LinearPlant, kim_flexible_joint
-from servosynth.spec_base import StrictModel
+from servosynth.spec_base import StrictModel, check_overrides
 
 _KIM_FIELDS = {f.name for f in fields(KimParameters)}
 
@@ -23,12 +23,7 @@ class KimPlantSpec(StrictModel):
     @field_validator("parameters")
     @classmethod
     def _known(cls, v):
-        for k, val in v.items():
-            if k not in _KIM_FIELDS:
-                raise ValueError(f"unknown parameter {k!r}; known: {', '.join(sorted(_KIM_FIELDS))}")
-            if val < 0 or (val == 0 and k not in {"Fm", "F", "Bm", "BL"}):
-                raise ValueError(f"parameter {k!r} must be positive, got {val}")
-        return v
+        return check_overrides(v, _KIM_FIELDS, may_be_zero={"Fm", "F", "Bm", "BL"})
 
     def build(self) -> LinearPlant:
         return kim_flexible_joint(KimParameters(**self.parameters))

@@ -45,6 +45,16 @@ class VerificationSpec(StrictModel):
     tail_fraction: float = Field(0.3, gt=0, le=1, description="tail of the run checked for a limit cycle")
 
 
+def check_overrides(values: dict, known, *, may_be_zero=(), may_be_negative=(), positive=True) -> dict:
+    """Parameter overrides of a bundled plant: every key a known parameter, values physical."""
+    for k, val in values.items():
+        if k not in known:
+            raise ValueError(f"unknown parameter {k!r}; known: {', '.join(sorted(known))}")
+        if positive and k not in may_be_negative and (val < 0 or (val == 0 and k not in may_be_zero)):
+            raise ValueError(f"parameter {k!r} must be positive, got {val}")
+    return values
+
+
 def as_matrix(value, name: str, shape: tuple[int, int] | None = None) -> np.ndarray:
     """A diagonal given as a list or a full matrix given as a list of rows."""
     arr = np.asarray(value, float)

@@ -11,7 +11,7 @@ from pydantic import Field, field_validator
 
 from plants.nikolic import NikolicRobot, RzRyRyParameters, nikolic_robot
 from servosynth.errors import DesignFailure
-from servosynth.spec_base import StrictModel
+from servosynth.spec_base import StrictModel, check_overrides
 from synthesis.pid_pdf import (
     design_joint,
     pdf_K_I_schedule,
@@ -36,12 +36,7 @@ class NikolicPlantSpec(StrictModel):
     @field_validator("overrides")
     @classmethod
     def _known(cls, v):
-        for k, val in v.items():
-            if k not in _FIELDS:
-                raise ValueError(f"unknown parameter {k!r}; known: {', '.join(sorted(_FIELDS))}")
-            if val <= 0 and k != "g":
-                raise ValueError(f"parameter {k!r} must be positive, got {val}")
-        return v
+        return check_overrides(v, _FIELDS, may_be_negative={"g"})
 
     def build(self, gripper: bool = False) -> NikolicRobot:
         return nikolic_robot(gripper=gripper, **self.overrides)

@@ -18,7 +18,7 @@ from plants.kang_scara import (
     surrogate_parasitics,
 )
 from plants.kang_scara import ParasiticDynamics as _PD
-from servosynth.spec_base import StrictModel, as_matrix
+from servosynth.spec_base import StrictModel, as_matrix, check_overrides
 from synthesis.robust_deterministic import ControlLaw, design, frozen_forms, khalil_mu_bound
 
 PLANTS = ("kang_scara",)
@@ -55,10 +55,7 @@ class KangPlantSpec(StrictModel):
     @field_validator("parameters")
     @classmethod
     def _known(cls, v):
-        for k in v:
-            if k not in _FIELDS:
-                raise ValueError(f"unknown parameter {k!r}; known: {', '.join(sorted(_FIELDS))}")
-        return v
+        return check_overrides(v, _FIELDS, positive=False)
 
     def build(self) -> KangScara:
         params = KangScaraParameters(**{**self.parameters, "payload_mass_max": self.payload_range[1]})
