@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Literal
 
 import casadi as ca
@@ -260,7 +261,7 @@ class DelayedOutputProblem:
         object.__setattr__(self, "Q", Q)
 
     # -- derived data ------------------------------------------------------------------
-    @property
+    @cached_property  # the ZOH and augmentation once per problem, not once per cost evaluation
     def loop(self) -> AugmentedLoop:
         Phi, Gamma = self.plant.discretize(self.structure.T)
         return augment(Phi, Gamma, self.plant.C, self.structure)
