@@ -6,7 +6,7 @@ import re
 from typing import Annotated, Union
 
 import numpy as np
-from pydantic import AliasChoices, BaseModel, ConfigDict, Discriminator, Field, Tag
+from pydantic import AliasChoices, BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
 
 
 class StrictModel(BaseModel):
@@ -58,7 +58,8 @@ class VerificationSpec(StrictModel):
     """Scenarios of ``servosynth verify`` for single-joint sampled loops and their signal chain (SI units).
 
     The chain, in order each sample: sensor lag, sensor noise, ADC step, controller (its command is what
-    a bench logs), DAC step, play (backlash), amplifier dead band, saturation, computational delay.
+    a bench logs), DAC step, play (backlash), amplifier dead band, saturation, computational delay; a PWM
+    bridge in coast mode (``pwm_coast``, ``pwm_supply``) then scales the back-EMF with the duty.
     """
 
     step: float = Field(0.2, description="step reference amplitude, output units (paper: 0.2 V)")
@@ -84,7 +85,21 @@ class VerificationSpec(StrictModel):
         None, ge=0, description="play width between command and amplifier, input units"
     )
     friction: bool = Field(True, description="simulate the plant's Coulomb friction")
+    pwm_coast: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="fraction of each PWM off-time an H-bridge in coast (fast-decay) mode carries no "
+        "current (the back-EMF then acts only while it conducts); 0: continuous current",
+    )
+    pwm_supply: float | None = Field(None, gt=0, description="the PWM bridge's supply, input units")
     tail_fraction: float = Field(0.3, gt=0, le=1, description="tail of the run checked for a limit cycle")
+
+    @model_validator(mode="after")
+    def _coast_needs_supply(self):
+        if self.pwm_coast and self.pwm_supply is None:
+            raise ValueError("pwm_supply: needed when pwm_coast > 0 (the bridge's supply, input units)")
+        return self
 
     def loop_options(self):
         """The simulator's :class:`~servosynth.verification.simulate.LoopOptions` of this section."""

@@ -698,6 +698,10 @@ def simulate_batch(
         raise ValueError("simulate_batch has no computational delay; use simulate")
     if not np.isscalar(loop.disturbance):
         raise ValueError("simulate_batch takes a constant disturbance only; use simulate")
+    if loop.pwm_coast:
+        raise ValueError(
+            "simulate_batch has no coast-mode PWM (its dynamics change with the duty); use simulate"
+        )
     sensor_lag = loop.sensor_lag
     solver = Exact(max_substep)
     hybs = [_Hybrid(p, loop.friction, sensor_lag, max_substep) for p in plants]

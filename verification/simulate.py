@@ -79,7 +79,7 @@ class LoopOptions:
 
         y(kT) -> sensor_lag -> + sensor_noise -> ADC step -> controller -> u_command (what a bench logs)
               -> DAC step -> play (backlash) -> amplifier dead band -> saturation
-              -> held (ZOH) from kT + computational_delay
+              -> held (ZOH) from kT + computational_delay -> PWM bridge (pwm_coast)
 
     Parameters
     ----------
@@ -109,6 +109,14 @@ class LoopOptions:
         :class:`Stiff` solver (chosen automatically).
     friction : bool
         False simulates the plant without its friction elements.
+    pwm_coast : float
+        Fraction, in ``[0, 1]``, of each PWM off-time in which an H-bridge in coast (fast-decay) mode
+        carries no current: the terminals then float at the back-EMF, so the mean armature voltage
+        is ``D Vs + pwm_coast (1 - D) Ke v`` for duty ``D = min(|u| / pwm_supply, 1)`` instead of
+        the command ``u = D Vs``. ``Ke v`` is the back-EMF of the state the input drives (``Ke =
+        -A[j, j] / B[j]``: all damping of that state taken as electrical). 0: continuous current.
+    pwm_supply : float, optional
+        The bridge's supply ``Vs``, input units (needed when ``pwm_coast`` > 0).
     """
 
     computational_delay: float = 0.0
@@ -122,16 +130,22 @@ class LoopOptions:
     saturation: float | None = None
     disturbance: object = 0.0
     friction: bool = True
+    pwm_coast: float = 0.0
+    pwm_supply: float | None = None
 
     def __post_init__(self):
-        for name in ("computational_delay", "sensor_noise", "backlash", "dead_zone"):
+        for name in ("computational_delay", "sensor_noise", "backlash", "dead_zone", "pwm_coast"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"LoopOptions.{name} must be finite and >= 0, got {v}")
-        for name in ("sensor_lag", "adc_step", "dac_step", "saturation"):
+        for name in ("sensor_lag", "adc_step", "dac_step", "saturation", "pwm_supply"):
             v = getattr(self, name)
             if v is not None and not (np.isfinite(v) and v > 0):
                 raise ValueError(f"LoopOptions.{name} must be None or finite and > 0, got {v}")
+        if self.pwm_coast > 1:
+            raise ValueError(f"LoopOptions.pwm_coast must be at most 1, got {self.pwm_coast}")
+        if self.pwm_coast and self.pwm_supply is None:
+            raise ValueError("LoopOptions.pwm_coast needs pwm_supply (the bridge's supply voltage)")
 
     def replace(self, **changes) -> LoopOptions:
         from dataclasses import replace
@@ -329,8 +343,8 @@ class _Hybrid:
     A mode key is one entry per friction element (0 stuck, +-1 sliding that way) followed by one per
     gear-backlash element (+-1 in contact on that side, 0 apart)."""
 
-    def __init__(self, plant: LinearPlant, friction: bool, sensor_lag: float | None, max_substep):
-        A, B, C = plant.A, plant.B, plant.C
+    def __init__(self, plant: LinearPlant, friction: bool, sensor_lag: float | None, max_substep, A=None):
+        A, B, C = plant.A if A is None else A, plant.B, plant.C
         if B.shape[1] != 1 or C.shape[0] != 1:
             raise ValueError("simulate() handles SISO plants (one input column, one output row)")
         n = A.shape[0]
@@ -363,10 +377,13 @@ class _Hybrid:
         self.lag = sensor_lag
         self._modes: dict[tuple[int, ...], _Mode] = {}
         self._cands: dict[tuple, list] = {}  # candidate modes per option pattern, fewest sliding first
-        rho = float(np.max(np.abs(np.linalg.eigvals(A)))) if n else 0.0
-        if sensor_lag:
-            rho = max(rho, 1.0 / sensor_lag)
-        self.h_max = max_substep if max_substep else (0.5 / rho if rho > 0 else np.inf)
+        if max_substep:
+            self.h_max = max_substep
+        else:
+            rho = float(np.max(np.abs(np.linalg.eigvals(A)))) if n else 0.0
+            if sensor_lag:
+                rho = max(rho, 1.0 / sensor_lag)
+            self.h_max = 0.5 / rho if rho > 0 else np.inf
         self.n_expm = 0
 
     # ---- modes
@@ -593,6 +610,67 @@ def _hybrid_for(plant: LinearPlant, friction: bool, sensor_lag, max_substep) -> 
     return hyb
 
 
+# duty resolution of the coast-mode PWM model: real duty is quantised, and 10 bits bound the distinct
+# dynamics of a run (one set of exponentials each) at a mean-voltage error below Vs / 2048
+PWM_DUTY_LEVELS = 1024
+
+
+class _Coast:
+    """The plant's hybrids under coast-mode PWM (:attr:`LoopOptions.pwm_coast`), one per duty level:
+    the back-EMF acts only while the bridge conducts, so the damping ``A[j, j]`` of the driven state
+    is scaled by ``1 - pwm_coast (1 - D)``."""
+
+    def __init__(
+        self, base: _Hybrid, plant: LinearPlant, loop: LoopOptions, friction, sensor_lag, max_substep
+    ):
+        rows = np.flatnonzero(plant.B[:, 0])
+        if rows.size != 1 or not plant.A[rows[0], rows[0]] < 0:
+            raise ValueError(
+                "pwm_coast needs a plant whose input drives one state with damping on it (the back-EMF)"
+            )
+        self.j, self.base, self.plant = int(rows[0]), base, plant
+        self.c, self.vs = float(loop.pwm_coast), float(loop.pwm_supply)
+        # the base's event grid: the variants only lower one damping term
+        self.args = (friction, sensor_lag, max_substep or base.h_max)
+        self.content = (_content_key(plant), bool(friction), sensor_lag, max_substep, self.c)
+        self.used: dict[_Hybrid, int] = {}  # variant -> its exponential count when first used here
+
+    def hybrid(self, u: float) -> _Hybrid:
+        level = min(round(abs(u) / self.vs * PWM_DUTY_LEVELS), PWM_DUTY_LEVELS)
+        if level == PWM_DUTY_LEVELS:
+            return self.base
+        key = (self.content, level)
+        h = _COAST_CACHE.get(key)
+        if h is None:
+            if len(_COAST_CACHE) >= _COAST_CACHE_SIZE:
+                _COAST_CACHE.pop(next(iter(_COAST_CACHE)))
+            A = self.plant.A.copy()
+            A[self.j, self.j] *= 1.0 - self.c * (1.0 - level / PWM_DUTY_LEVELS)
+            h = _COAST_CACHE[key] = _Hybrid(self.plant, *self.args, A=A)
+        if h not in self.used:
+            self.used[h] = h.n_expm
+        return h
+
+    def n_expm(self) -> int:
+        """Exponentials the variants computed in this run."""
+        return sum(h.n_expm - n0 for h, n0 in self.used.items())
+
+
+# variants by plant content: a fit replays equal plants (new objects) many times
+_COAST_CACHE: dict[tuple, _Hybrid] = {}
+_COAST_CACHE_SIZE = 8 * PWM_DUTY_LEVELS
+
+
+def _content_key(plant: LinearPlant) -> tuple:
+    arr = lambda a: None if a is None else (a.shape, np.asarray(a, float).tobytes())  # noqa: E731
+    return (
+        arr(plant.A), arr(plant.B), arr(plant.C), arr(plant.E_disturbance),
+        tuple((e.velocity_index, float(e.level), arr(np.asarray(e.column))) for e in plant.friction),
+        tuple((float(g.width), float(g.stiffness), arr(np.asarray(g.deflection)), arr(np.asarray(g.column)))
+              for g in plant.gear_backlash),
+    )  # fmt: skip
+
+
 def expm_small(A: np.ndarray) -> np.ndarray:
     """``exp(A)`` for small dense matrices by scaling and squaring of a degree-18 Taylor series.
 
@@ -720,7 +798,8 @@ class _Run:
         self.n_events = 0
         self.n_stick = 0
         self.n_contact = 0
-        self.pieces: list[tuple[float, np.ndarray, tuple]] | None = [] if record else None
+        # (t, z, mode key, hybrid): the hybrid changes with the duty under pwm_coast
+        self.pieces: list[tuple[float, np.ndarray, tuple, _Hybrid]] | None = [] if record else None
 
     def _log(self, old, new, t):
         nf = self.h.nf
@@ -756,13 +835,13 @@ class _Run:
         new = h.mode(key)
         z[new.stuck_vidx] = 0.0
         if self.pieces is not None:
-            self.pieces.append((t, z.copy(), key))
+            self.pieces.append((t, z.copy(), key, h))
         return z, new
 
     def check_inputs(self, z, mode: _Mode, t: float):
         """After an input jump: keep the mode if still consistent, else resolve it."""
         if self.pieces is not None:
-            self.pieces.append((t, z.copy(), mode.key))
+            self.pieces.append((t, z.copy(), mode.key, self.h))
         if not mode.stuck or np.all(np.abs(mode.Lam @ z) <= mode.stuck_levels):
             return mode
         key = self.h.resolve(z, contact=mode.key[self.h.nf :])
@@ -770,7 +849,7 @@ class _Run:
         new = self.h.mode(key)
         z[new.stuck_vidx] = 0.0
         if self.pieces is not None:
-            self.pieces[-1] = (t, z.copy(), key)
+            self.pieces[-1] = (t, z.copy(), key, self.h)
         return new
 
     # ---- exact strategy
@@ -982,6 +1061,10 @@ def simulate(
     if isinstance(solver, Exact) and affine is None:
         raise ValueError("Exact() needs a constant, Step or Ramp disturbance; use solver=Stiff()")
     hyb = _hybrid_for(plant, loop.friction, sensor_lag, getattr(solver, "max_substep", None))
+    coast = (
+        _Coast(hyb, plant, loop, loop.friction, sensor_lag, getattr(solver, "max_substep", None))
+        if loop.pwm_coast else None
+    )  # fmt: skip
     n_expm0 = hyb.n_expm
     record = output_dt is not None
     run = _Run(hyb, dist, record=record)
@@ -1058,6 +1141,10 @@ def simulate(
             break
         for off, L in zip(offsets, lengths, strict=True):
             z[hyb.iu] = u_prev if (off == 0.0 and d_cmp > 0) else u
+            if coast is not None:
+                h = coast.hybrid(z[hyb.iu])
+                if h is not run.h:
+                    run.h, mode = h, h.mode(mode.key)
             if not exact:
                 z[hyb.iD] = dist(tk + off)
             if brk or not exact or record:
@@ -1079,11 +1166,13 @@ def simulate(
         stuck_out = np.zeros((t_out.size, len(hyb.elements)), bool)
         cache: dict = {}
         for j, (tt, ip) in enumerate(zip(t_out, idx, strict=True)):
-            t_p, z_p, key = run.pieces[max(ip, 0)]
+            t_p, z_p, key, h_p = run.pieces[max(ip, 0)]
             dt = tt - t_p
-            m = hyb.mode(key)
-            if exact:
-                ck = (key, round(dt, 12))
+            m = h_p.mode(key)
+            if exact and dt == 0.0:
+                zt = z_p
+            elif exact:
+                ck = (id(h_p), key, round(dt, 12))
                 E = cache.get(ck)
                 if E is None:
                     E = cache[ck] = expm_small(m.M * dt)
@@ -1113,7 +1202,7 @@ def simulate(
         n_samples=K + 1,
         n_friction_events=run.n_events,
         n_stick_intervals=run.n_stick,
-        n_matrix_exponentials=hyb.n_expm - n_expm0,
+        n_matrix_exponentials=hyb.n_expm - n_expm0 + (coast.n_expm() if coast else 0),
         substeps_per_interval=n_sub,
         wall_time_s=time.perf_counter() - wall0,
         n_contact_events=run.n_contact,
