@@ -8,8 +8,9 @@ servosynth.plants.parameters) and ``loop`` the fields of
 the command at the amplifier input, for which the simulator has no field).
 
 The amplifier chain after the point where a bench logs its command is, in this order:
-``command_offset`` -> play (``backlash``) -> dead band (``dead_zone``) -> ``saturation``; the DAC
-(``dac_step``) sits before the log point.
+``command_offset`` -> play (``backlash``) -> dead band (``dead_zone``) -> ``saturation``, then a PWM
+bridge's coast mode (``pwm_coast``, in the simulator: it acts on the back-EMF); the DAC (``dac_step``)
+sits before the log point.
 """
 
 from __future__ import annotations
@@ -204,21 +205,24 @@ def plant_replay(model: Model, held: np.ndarray, T: float, t_cmp: np.ndarray, y0
     d = float(model.loop.get("disturbance") or 0.0)
     opts = model.options(dac_step=None, backlash=0.0, dead_zone=0.0, saturation=None, sensor_lag=None,
                          sensor_noise=0.0, adc_step=None)  # fmt: skip
+    tau = model.loop.get("sensor_lag")
+    # a record sampled at the sample instants needs no intersample output (nor its exponentials)
+    on_grid = not tau and np.allclose(t_cmp / T, np.round(t_cmp / T), rtol=0.0, atol=1e-9)
     try:
         x0 = rest_state(plant, y0, float(applied[0]), d)
         with np.errstate(all="ignore"):
             sol = simulate(plant, _Held(T, tuple(applied.tolist())), _ZERO_REF, K * T, loop=opts, x0=x0,
-                           output_dt=T / n_out)  # fmt: skip
+                           output_dt=None if on_grid else T / n_out)  # fmt: skip
     except (RuntimeError, ValueError, np.linalg.LinAlgError, OverflowError) as exc:
         return Replay(np.full(t_cmp.size, np.nan), applied, np.full((K + 1, 0), np.nan), False, str(exc))
-    y = sol.y
-    tau = model.loop.get("sensor_lag")
+    y, xs = sol.y, (sol.x if on_grid else sol.x[::n_out])
     if tau:
         y = lag(sol.t, y, float(tau))
     if not np.all(np.isfinite(y)):
-        return Replay(np.full(t_cmp.size, np.nan), applied, sol.x[::n_out], False, "diverges")
-    yc = CubicSpline(sol.t, y)(np.clip(t_cmp, 0.0, sol.t[-1]))
-    return Replay(yc, applied, sol.x[::n_out], True)
+        return Replay(np.full(t_cmp.size, np.nan), applied, xs, False, "diverges")
+    if on_grid:
+        return Replay(y[np.round(t_cmp / T).astype(int)], applied, xs, True)
+    return Replay(CubicSpline(sol.t, y)(np.clip(t_cmp, 0.0, sol.t[-1])), applied, xs, True)
 
 
 class _Chained:
