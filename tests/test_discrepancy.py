@@ -232,8 +232,14 @@ def test_every_effect_gives_bounded_candidates_that_change_the_model():
                 changed = apply_all(m, {c: other})
                 assert (changed.plant, changed.loop) != (m.plant, m.loop), c.key
     kim = all_candidates(Context(model_from_spec(load_spec(br.KIM_SPEC)), 0.05, 0.5, np.ones(4), "closed"))
-    # today's 11 and input gain and offset on the bundled joint (no TIME_SCALE parameter there)
-    assert {c.effect for c in kim} == set(MODULES) - {"time_scale"}
+    # today's 11 and input gain and offset on the bundled joint (no TIME_SCALE parameter there; no
+    # PWM bridge stated: its amplifier is linear)
+    assert {c.effect for c in kim} == set(MODULES) - {"time_scale", "pwm_coast"}
+    m = model_from_spec(load_spec(br.KIM_SPEC))
+    pwm = m.changed(pwm_supply=12.0)  # the same joint behind a PWM bridge
+    (coast,) = [c for c in all_candidates(Context(pwm, 0.05, 0.5, np.ones(4))) if c.effect == "pwm_coast"]
+    assert coast.bounds == (0.0, 1.0) and coast.nominal == 0.0
+    assert apply_all(pwm, {coast: 1.0}).options().pwm_coast == 1.0
 
 
 def test_open_loop_record_needs_no_controller():

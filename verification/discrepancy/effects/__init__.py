@@ -31,6 +31,7 @@ MODULES = (
     "backlash",
     "gear_backlash",
     "quantization",
+    "pwm_coast",
 )
 
 
