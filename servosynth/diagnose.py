@@ -248,7 +248,10 @@ def build_report(diagnosis, *, spec_path, data_path, updated_spec, updated_text)
     step_rows = [
         (
             st["effect"],
-            "dropped" if st.get("dropped") else ("added" if st.get("accepted") else "refused"),
+            "dropped"
+            if st.get("dropped")
+            else ("added" if st.get("accepted") else "refused")
+            + (" together" if st.get("look_ahead") else ""),
             st.get("value"),
             np.sqrt(st["rss_before"] / d.n_points) if "rss_before" in st else None,
             np.sqrt(st["rss_after"] / d.n_points) if "rss_after" in st else None,

@@ -598,18 +598,34 @@ def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_e
         if dominant and lr <= chi2.ppf(1 - alpha, 1):
             lr = (rss_cur - jf.rss) / max(sigma**2, 1e-300) * n_eff / n
             step["lr_on_floor"] = lr
+        failed = ""
         if lr <= chi2.ppf(1 - alpha, 1):
+            failed = (f"the best further candidate, {best.effect}, is not significant "
+                      f"(LR {lr:.3g} on {n_eff:.0f} effective samples)")  # fmt: skip
+        elif drop < min_excess_drop:
+            failed = (f"the best further candidate, {best.effect}, explains only {100 * drop:.0f} % of the "
+                      "residual above the noise floor")  # fmt: skip
+        if failed:
             step["accepted"] = False
             steps.append(step)
-            why = (f"the best further candidate, {best.effect}, is not significant "
-                   f"(LR {lr:.3g} on {n_eff:.0f} effective samples)")  # fmt: skip
-            break
-        if drop < min_excess_drop:
-            step["accepted"] = False
-            steps.append(step)
-            why = (f"the best further candidate, {best.effect}, explains only {100 * drop:.0f} % of the "
-                   "residual above the noise floor")  # fmt: skip
-            break
+            pair = None
+            if rss_cur > 9 * floor_rss and len(values) + 2 <= max_effects:
+                say(f"round {len(rounds) + 1}b: pairs of effects with the best three of round {len(rounds)}")
+                pair = _look_ahead(values, fits[:3], cands, residual_of_vals, rss_cur, n, floor_rss, sigma,
+                                   alpha, effective_n)  # fmt: skip
+            if pair is None:
+                why = failed
+                break
+            # (the first's look-alikes of the refused single step are not carried: alone it explained little)
+            jf, la_fits, extra = pair
+            rounds.append(la_fits)
+            steps.extend(extra)
+            values = dict(jf.values)
+            rss_cur, res_cur = jf.rss, jf.residual
+            status = jf.status
+            pair_keys = " + ".join(c.key for c in list(values)[-2:])
+            say(f"  + {pair_keys} together (RMS {np.sqrt(rss_cur / n):.3g})")
+            continue
         step["accepted"] = True
         steps.append(step)
         for other, extra in pairs:
@@ -663,6 +679,75 @@ def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_e
     return _Selection(
         values, tuple(fits), rss_cur, tuple(rounds), tuple(ambiguous), tuple(steps), why, status
     )
+
+
+# fraction of the residual above the floor a look-ahead pair must explain: a search over pairs, from
+# several starts each, finds mimics (the real micromouse staircase without its bridge supply: an
+# amplifier saturation at 4.7 V and a 1.5x gain shape its coast-mode S-curve, 81 %, and leave 55x the
+# floor); the right pair on the bench rig explains 93 to 99 %
+LOOK_AHEAD_DROP = 0.9
+
+
+def _look_ahead(values, firsts, pool, residual_of_vals, rss_cur, n, floor_rss, sigma, alpha, effective_n):
+    """Two effects that only explain the record together (a PWM bridge's coast makes a friction dead
+    band's S-curve; neither alone fits): each of ``firsts`` (the round's best single fits, the step
+    refused) and every other candidate of ``pool`` refitted jointly from a few starts across the
+    other's range (their valley is not where either 1-D fit stopped), the best pair tested as one
+    two-parameter step (the dominant-step rule on the floor, both effects away from their no-effect
+    values, and at least :data:`LOOK_AHEAD_DROP` of the excess explained).
+    Returns ``(joint fit, the look-ahead's fits, its steps)``, or None when no pair passes."""
+    taken = {c.plant_key or c.loop_key for c in values}
+    k = len(values) + 2
+    fits, joint = [], {}
+    for f1 in firsts:
+        first = f1.candidate
+        prov = {**values, first: f1.value}
+        for c in pool:
+            key = frozenset((first, c))
+            if (
+                c is first
+                or key in joint
+                or (c.plant_key or c.loop_key) in taken | {first.plant_key or first.loop_key}
+            ):
+                continue
+            sc = Scale(c)
+            best = None
+            for q in (0.3, 0.6, 0.95):
+                jf = refit(list(prov) + [c], {**prov, c: sc.back(q)}, residual_of_vals, max_nfev=10 * k,
+                           intervals=False)  # fmt: skip
+                if best is None or jf.rss < best.rss:
+                    best = jf
+            joint[key] = (first, c, best)
+            fits.append(Fit(c, best.values[c], float(np.sqrt(best.rss / n)), best.rss, n, bic(best.rss, n, k),
+                            False, best.n_evaluations, f"joint with {first.key}"))  # fmt: skip
+    ok = [(first, c, jf) for first, c, jf in joint.values()
+          if not (_at_nominal(first, jf.values[first]) or _at_nominal(c, jf.values[c]))]  # fmt: skip
+    if not ok:
+        return None
+    first, second, start = min(ok, key=lambda p: p[2].rss)
+    # found together, neither came first: named in the ranking rule's order (the more common cause first)
+    first, second = sorted((first, second), key=lambda c: c.preference)
+    start = replace(start, values={**values, first: start.values[first], second: start.values[second]})
+    jf = refit(list(start.values), start.values, residual_of_vals, intervals=False)
+    if jf.rss > start.rss:
+        jf = start
+    if any(_at_nominal(c, jf.values[c]) for c in (first, second)):
+        return None
+    n_eff = effective_n(jf.residual)
+    drop = (rss_cur - jf.rss) / max(rss_cur - floor_rss, 1e-300)
+    lr = lr_statistic(rss_cur, jf.rss, n_eff)
+    if drop >= 0.5:
+        lr = max(lr, (rss_cur - jf.rss) / max(sigma**2, 1e-300) * n_eff / n)
+    threshold = chi2.ppf(1 - alpha, 2)
+    step = {"effect": f"{first.key} + {second.key}", "value": [jf.values[first], jf.values[second]],
+            "rss_before": rss_cur, "rss_after": jf.rss, "n_eff": n_eff, "lr": lr, "lr_threshold": threshold,
+            "excess_explained": drop, "look_ahead": True}  # fmt: skip
+    # a wider search than one step has a higher bar: the pair must carry nearly all of the excess, where
+    # the dominant single step needs half
+    step["accepted"] = bool(lr > threshold and drop >= LOOK_AHEAD_DROP)
+    if not step["accepted"]:
+        return None
+    return jf, tuple(sorted(fits, key=lambda f: f.rss)), [step]
 
 
 def _settle(alike, values, residual_of_vals, sigma, t_of, rule):
