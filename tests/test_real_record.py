@@ -5,8 +5,10 @@ DRV8833 bridge, PWM stepped by one count a second from -254 to 255 at the firmwa
 frequency. Its speed is 0 for commands up to about ±40 counts (the dead band) and then rises
 four times faster than the datasheet's gain before flattening: with the bridge coasting between
 pulses the current stops and the terminals sit at the back-EMF, so the mean voltage is not duty
-times battery. No candidate effect describes that, and the misfit is one smooth curve over the
-sweep (one effective sample), so the honest answer is "unexplained", never a named look-alike.
+times battery. The spec states the bridge's supply, which makes coast-mode PWM a candidate: then
+the coast, the friction that is the dead band and a 13 % higher gain are named and the misfit falls
+by 91 %. Without the supply no candidate describes the curve, and the honest answer is
+"unexplained", never a named look-alike.
 """
 
 from __future__ import annotations
@@ -35,11 +37,58 @@ def test_the_converter_writes_si_units_with_the_speed_one_sample_after_its_comma
 
 
 @pytest.mark.slow
-def test_diagnose_says_the_real_record_is_unexplained_rather_than_naming_a_look_alike(tmp_path):
+def test_diagnose_names_coast_mode_pwm_and_the_friction_dead_band_and_the_misfit_falls_by_91_percent(
+    tmp_path,
+):
+    from servosynth.verification.discrepancy import diagnose
+
+    from servosynth.diagnose import load_data
+    from servosynth.io import load_spec_file
+
     rec = tmp_path / "record.csv"
     convert["write"](rec)
     spec = BENCH / "gearmotor_speed.yaml"
     before = spec.read_bytes()
+    out, upd = tmp_path / "d.json", tmp_path / "u.yaml"
+    p = run_cli("diagnose", spec, "--data", rec, "--out", out, "--updated-spec", upd)
+    assert p.returncode == 0, p.stderr
+    d = json.loads(out.read_text())
+    named = {m["name"]: m for m in d["missing_effects"]}
+    assert list(named) == ["pwm_coast", "coulomb_friction", "input_gain_scale"]  # in the order found
+    assert d["rms_after"] < 0.10 * d["rms_before"]  # rad/s: 13.2 -> 1.18, the item asks > 85 %
+    coast, friction, gain = (named[k] for k in named)
+    assert coast["parameters"]["pwm_coast"] > 0.95  # the current stops in (almost) every off-time
+    # the friction is the dead band: the record's speed is exactly 0 from -1.21 to +1.37 V
+    assert friction["unit"] == "V" and 1.2 < friction["parameters"]["friction.gearbox"] < 1.6
+    lo, hi = friction["interval"]
+    assert lo < friction["parameters"]["friction.gearbox"] < hi and hi - lo < 0.3
+    assert 1.05 < gain["parameters"]["scale"] < 1.2
+    # still 11x the floor away: said, with what the search reached
+    assert d["explained"] is False and "unexplained" in d["verdict"]
+    assert d["ambiguous"] == []  # under coast a dead band gives a step in speed, not the S-curve
+    assert spec.read_bytes() == before
+    # the README states these numbers
+    from test_notes import Note
+
+    Note("README.md").section("A real record.").check(
+        "Then `diagnose` names `pwm_coast` {} [{}, {}], `coulomb_friction` {} V-equivalent [{}, {}] {*} and "
+        "`input_gain_scale` {} [{}, {}], and the residual falls from {} to {} rad/s (−{} %)",
+        coast["parameters"]["pwm_coast"], *coast["interval"], friction["parameters"]["friction.gearbox"],
+        *friction["interval"], gain["parameters"]["scale"], *gain["interval"], d["rms_before"],
+        d["rms_after"], 100 * (1 - d["rms_after"] / d["rms_before"]),
+    )  # fmt: skip
+    # the updated spec reproduces the record to what the diagnosis reached
+    again = diagnose(load_spec_file(upd, warn=False), None, load_data(rec), effects=())
+    assert again.rms_before == pytest.approx(d["rms_after"], rel=0.02)
+
+
+@pytest.mark.slow
+def test_without_the_bridge_supply_diagnose_says_the_real_record_is_unexplained(tmp_path):
+    rec = tmp_path / "record.csv"
+    convert["write"](rec)
+    text = (BENCH / "gearmotor_speed.yaml").read_text()
+    spec = tmp_path / "no_supply.yaml"
+    spec.write_text(text[: text.index("verification:")])  # a linear amplifier: no coast candidate
     out = tmp_path / "d.json"
     p = run_cli("diagnose", spec, "--data", rec, "--out", out, "--updated-spec", tmp_path / "u.yaml")
     assert p.returncode == 0, p.stderr
@@ -50,9 +99,9 @@ def test_diagnose_says_the_real_record_is_unexplained_rather_than_naming_a_look_
     best = d["candidates"][0]
     assert best["name"] == "input_gain_scale" and 1.1 < best["parameters"]["scale"] < 1.3  # steep middle
     assert best["rms"] > 0.7 * d["rms_before"]  # and it explains little
+    assert "pwm_coast" not in {c["name"] for c in d["candidates"]}
     (friction,) = [c for c in d["candidates"] if c["name"] == "coulomb_friction"]
     assert friction["unit"] == "V"  # the spec's units.force, not N·m
-    assert spec.read_bytes() == before
 
 
 def test_an_encoder_at_constant_speed_is_not_a_noiseless_record():

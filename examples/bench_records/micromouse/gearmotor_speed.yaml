@@ -23,3 +23,5 @@ method:
   Q: [1, 1]
   R: 1.0
   initial_condition: relaxed
+verification:
+  pwm_supply: 7.9                      # V: the DRV8833's supply, a 2S LiPo (the record logs 7.78 to 7.96 V)
