@@ -58,6 +58,18 @@ class _SpecBase(StrictModel):
                 where, msg = validation_message(exc)
                 raise ValueError(f"{_join('paper', '' if where == 'spec' else where)}: {msg}") from None
             object.__setattr__(self, "paper", paper)  # validated once; frozen afterwards
+        v = self.verification
+        if v.pwm_coast:
+            from servosynth.plants.linear import LinearPlant
+            from servosynth.verification.simulate import pwm_coast_state
+
+            plant = self.plant.build()
+            if isinstance(plant, LinearPlant):
+                try:
+                    pwm_coast_state(plant)
+                except ValueError as exc:
+                    why = str(exc).removeprefix("pwm_coast ")
+                    raise ValueError(f"verification.pwm_coast: {why}") from None
         method.check(self)
         return self
 
@@ -304,7 +316,8 @@ def load_spec(path: str | Path):
 
 
 def spec_warnings(spec) -> list[str]:
-    """Doubts about a valid spec, one line each: today the sample time against the plant's modes.
+    """Doubts about a valid spec, one line each: the sample time against the plant's modes, and what a
+    PWM bridge's coast does and does not reach.
 
     A lightly damped mode above the Nyquist frequency π/T aliases in the sampled loop, and an unstable
     mode growing by more than e per sample is out of reach of a controller at that rate. Well-damped
@@ -319,6 +332,19 @@ def spec_warnings(spec) -> list[str]:
     if not isinstance(plant, LinearPlant):
         return []
     out = []
+    v = spec.verification
+    if v.pwm_coast:
+        out.append(
+            "verification.pwm_coast: only the simulation has the bridge's coast; the linear design and the "
+            "describing-function prediction take the current as continuous"
+        )
+    elif v.pwm_supply is not None:
+        from servosynth.verification.simulate import pwm_coast_state
+
+        try:
+            pwm_coast_state(plant)
+        except ValueError as exc:
+            out.append(f"verification.pwm_supply: diagnose will not try the bridge's coast: {exc}")
     lam = np.linalg.eigvals(plant.A)
     osc = [z for z in lam if z.imag > 0 and abs(z.imag) * T >= np.pi]
     if osc:

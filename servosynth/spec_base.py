@@ -90,7 +90,9 @@ class VerificationSpec(StrictModel):
         ge=0,
         le=1,
         description="fraction of each PWM off-time an H-bridge in coast (fast-decay) mode carries no "
-        "current (the back-EMF then acts only while it conducts); 0: continuous current",
+        "current (the back-EMF then acts only while it conducts); 0: continuous current. The input must be "
+        "the bridge's mean voltage driving a motor speed (armature inductance neglected), whose damping in "
+        "A is all taken as back-EMF",
     )
     pwm_supply: float | None = Field(None, gt=0, description="the PWM bridge's supply, input units")
     tail_fraction: float = Field(0.3, gt=0, le=1, description="tail of the run checked for a limit cycle")

@@ -110,3 +110,48 @@ def test_coast_options_are_checked():
         simulate(undamped, Held(STAIR), Step(0.0), T, loop=loop)
     with pytest.raises(ValueError, match="coast"):
         simulate_batch([motor()], Held(STAIR), Step(0.0), T, loop=loop)
+
+
+def test_equal_plants_with_other_friction_names_get_their_own_variants():
+    loop = LoopOptions(pwm_coast=0.5, pwm_supply=VS)
+    u = [2.0, -2.0, 2.0]
+    for name in ("motor", "gearbox"):
+        fr = (FrictionElement(name, 0.5, 0, np.array([B])),)
+        sol = simulate(LinearPlant([[A]], [B], [1.0], friction=fr), Held(u), Step(0.0), 2 * T, loop=loop)
+        assert sol.events and {e.element for e in sol.events} == {name}
+
+
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ({"B": [1.0, 250.0]}, "B drives 2"),  # the input drives two states
+        ({"A": [[0.0, 1.0], [0.0, 0.0]]}, "not negative"),  # no back-EMF on the driven state
+        # a damped state the input drives that is not the friction's velocity (an armature current?)
+        ({"A": [[-1.0, 1.0], [0.0, -12.6]], "B": [250.0, 0.0]}, "no friction element has as its velocity"),
+    ],
+)
+def test_check_refuses_coast_on_a_plant_without_a_driven_motor_speed(change, words, example, spec_file):
+    from conftest import run_cli
+
+    data = example("dc_motor_servo")
+    data["plant"].update(change)
+    data["verification"].update(pwm_coast=0.5, pwm_supply=12.0)
+    p = run_cli("check", spec_file(data))
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    (line,) = p.stderr.strip().splitlines()
+    assert "verification.pwm_coast:" in line and words in line
+
+
+def test_check_says_what_the_coast_does_not_reach(example, spec_file):
+    from conftest import run_cli
+
+    data = example("dc_motor_servo")
+    data["verification"].update(pwm_coast=0.5, pwm_supply=12.0)
+    p = run_cli("check", spec_file(data))
+    assert p.returncode == 0 and "describing-function prediction take the current as continuous" in p.stderr
+    data["verification"].update(pwm_coast=0.0)
+    data["plant"]["B"] = [1.0, 250.0]
+    p = run_cli("check", spec_file(data))  # a supply alone: diagnose would offer the coast, and will not
+    assert (
+        p.returncode == 0 and "verification.pwm_supply: diagnose will not try the bridge's coast" in p.stderr
+    )

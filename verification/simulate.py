@@ -116,7 +116,8 @@ class LoopOptions:
         the command ``u = D Vs``. ``Ke v`` is the back-EMF of the state the input drives (``Ke =
         -A[j, j] / B[j]``: all damping of that state taken as electrical). 0: continuous current.
     pwm_supply : float, optional
-        The bridge's supply ``Vs``, input units (needed when ``pwm_coast`` > 0).
+        The bridge's supply ``Vs``, input units (needed when ``pwm_coast`` > 0). A command above it is
+        full duty, ``D = 1``; the command itself is limited by ``saturation``, not here.
     """
 
     computational_delay: float = 0.0
@@ -615,6 +616,31 @@ def _hybrid_for(plant: LinearPlant, friction: bool, sensor_lag, max_substep) -> 
 PWM_DUTY_LEVELS = 1024
 
 
+def pwm_coast_state(plant: LinearPlant) -> int:
+    """The state whose damping a coasting PWM bridge scales (:attr:`LoopOptions.pwm_coast`): the one
+    state the input drives, a motor speed with its back-EMF in ``A`` (a voltage input, the armature
+    inductance neglected). ValueError says why a plant has none (a current state, a current amplifier)."""
+    rows = np.flatnonzero(plant.B[:, 0])
+    if rows.size != 1:
+        raise ValueError(
+            f"pwm_coast needs the input to drive one state, the motor speed (a voltage input, armature "
+            f"inductance neglected); B drives {rows.size}"
+        )
+    j = int(rows[0])
+    if not plant.A[j, j] < 0:
+        raise ValueError(
+            f"pwm_coast needs back-EMF damping on the state the input drives, x{j + 1}: A[{j}][{j}] is "
+            f"{plant.A[j, j]:g}, not negative"
+        )
+    speeds = {e.velocity_index for e in plant.friction}
+    if speeds and j not in speeds:
+        raise ValueError(
+            f"pwm_coast needs the input to drive a motor speed; it drives x{j + 1}, which no friction "
+            "element has as its velocity (an armature current?)"
+        )
+    return j
+
+
 class _Coast:
     """The plant's hybrids under coast-mode PWM (:attr:`LoopOptions.pwm_coast`), one per duty level:
     the back-EMF acts only while the bridge conducts, so the damping ``A[j, j]`` of the driven state
@@ -623,12 +649,7 @@ class _Coast:
     def __init__(
         self, base: _Hybrid, plant: LinearPlant, loop: LoopOptions, friction, sensor_lag, max_substep
     ):
-        rows = np.flatnonzero(plant.B[:, 0])
-        if rows.size != 1 or not plant.A[rows[0], rows[0]] < 0:
-            raise ValueError(
-                "pwm_coast needs a plant whose input drives one state with damping on it (the back-EMF)"
-            )
-        self.j, self.base, self.plant = int(rows[0]), base, plant
+        self.j, self.base, self.plant = pwm_coast_state(plant), base, plant
         self.c, self.vs = float(loop.pwm_coast), float(loop.pwm_supply)
         # the base's event grid: the variants only lower one damping term
         self.args = (friction, sensor_lag, max_substep or base.h_max)
@@ -658,14 +679,14 @@ class _Coast:
 
 # variants by plant content: a fit replays equal plants (new objects) many times
 _COAST_CACHE: dict[tuple, _Hybrid] = {}
-_COAST_CACHE_SIZE = 8 * PWM_DUTY_LEVELS
+_COAST_CACHE_SIZE = 2 * PWM_DUTY_LEVELS  # some 40 kB each with their grids
 
 
 def _content_key(plant: LinearPlant) -> tuple:
     arr = lambda a: None if a is None else (a.shape, np.asarray(a, float).tobytes())  # noqa: E731
     return (
         arr(plant.A), arr(plant.B), arr(plant.C), arr(plant.E_disturbance),
-        tuple((e.velocity_index, float(e.level), arr(np.asarray(e.column))) for e in plant.friction),
+        tuple((e.name, e.velocity_index, float(e.level), arr(np.asarray(e.column))) for e in plant.friction),
         tuple((float(g.width), float(g.stiffness), arr(np.asarray(g.deflection)), arr(np.asarray(g.column)))
               for g in plant.gear_backlash),
     )  # fmt: skip

@@ -7,24 +7,27 @@ speed rises far faster than ``duty x supply`` predicts and then flattens towards
 (:attr:`~servosynth.verification.simulate.LoopOptions.pwm_coast`).
 
 Offered when the spec says the amplifier is a PWM bridge (``verification.pwm_supply``, its supply)
-and the input drives one state with damping on it (the back-EMF's state): a linear amplifier has no
-off-time, and the replay of this effect costs one set of exponentials per duty level.
+and the input drives a motor speed with its back-EMF (:func:`~servosynth.verification.simulate.
+pwm_coast_state`): a linear amplifier has no off-time, and the replay of this effect costs one set of
+exponentials per duty level.
 """
 
 from __future__ import annotations
 
-import numpy as np
 from servosynth.verification.discrepancy.effects import Candidate, Context, loop_value
+from servosynth.verification.simulate import pwm_coast_state
 
 NAME = "pwm_coast"
 
 
 def candidates(ctx: Context) -> list[Candidate]:
     supply = ctx.model.loop.get("pwm_supply")
-    plant = ctx.model.build()
-    rows = np.flatnonzero(plant.B[:, 0])
-    if supply is None or rows.size != 1 or not plant.A[rows[0], rows[0]] < 0:
+    if supply is None:
         return []
+    try:
+        pwm_coast_state(ctx.model.build())
+    except ValueError:
+        return []  # the spec check warns about it
     return [
         Candidate(
             NAME,
