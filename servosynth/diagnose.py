@@ -133,7 +133,7 @@ def updated_spec_text(spec_text: str, spec, diagnosis, source: str) -> str:
                 note = notes.get(".".join(str(p) for p in path[1:] + (k,))) or notes.get(str(k))
                 if note is None and isinstance(v, list):
                     note = "diagnose: rewritten for " + ", ".join(
-                        f"{p} = {x:.4g}" for p, x in _fitted(diagnosis).items()
+                        f"{p} = {x:.4g}" for p, x in _fitted(diagnosis, plant_only=True).items()
                     )
                 if note and isinstance(node, CommentedMap):
                     node.yaml_add_eol_comment(note, k)
@@ -168,6 +168,16 @@ def updated_spec_text(spec_text: str, spec, diagnosis, source: str) -> str:
     return "".join(f"# {h}\n" for h in head) + buf.getvalue()
 
 
+def _lr_cell(st: dict) -> str:
+    """A step's likelihood-ratio statistic against its threshold, saying when it was judged on the floor."""
+    if "lr" not in st:
+        return st.get("reason", "")
+    if "lr_on_floor" in st:  # a dominant step far above the floor (the residual's own LR is shown too)
+        on = f"{st['lr_on_floor']:.3g} on the floor's noise, {st['lr']:.3g} on the residual's"
+        return f"{on} (threshold {st['lr_threshold']:.3g})"
+    return f"{st['lr']:.3g} (threshold {st['lr_threshold']:.3g})"
+
+
 def _round(v):
     """A fitted number as written into a spec: 6 significant digits (the intervals are wider)."""
     if isinstance(v, float):
@@ -179,8 +189,12 @@ def _round(v):
     return v
 
 
-def _fitted(diagnosis) -> dict:
-    return {f.candidate.key: f.value for f in diagnosis.missing_effects}
+def _fitted(diagnosis, plant_only: bool = False) -> dict:
+    return {
+        f.candidate.key: f.value
+        for f in diagnosis.missing_effects
+        if not plant_only or f.candidate.plant_key is not None
+    }
 
 
 def _candidates_figure(diagnosis):
@@ -252,10 +266,12 @@ def build_report(diagnosis, *, spec_path, data_path, updated_spec, updated_text)
             if st.get("dropped")
             else ("added" if st.get("accepted") else "refused")
             + (" together" if st.get("look_ahead") else ""),
-            st.get("value"),
+            ", ".join(f"{v:.4g}" for v in st["value"])
+            if isinstance(st.get("value"), list)
+            else st.get("value"),
             np.sqrt(st["rss_before"] / d.n_points) if "rss_before" in st else None,
             np.sqrt(st["rss_after"] / d.n_points) if "rss_after" in st else None,
-            f"{st['lr']:.3g} (> {st['lr_threshold']:.3g})" if "lr" in st else st.get("reason", ""),
+            _lr_cell(st),
             round(st["n_eff"]) if "n_eff" in st else None,
         )
         for st in d.steps

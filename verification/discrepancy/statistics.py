@@ -117,7 +117,7 @@ def diagnose_closed(nominal: Model, controller, data, t_cmp, y_cmp, y0, sigma, K
     sel = _select(
         base, cands, lambda vals: z_of(apply_all(base, vals)), z0, z0.size, 1.0,
         gate=1.5, alpha=alpha, min_excess_drop=0.2, max_effects=max_effects, n_follow=6, say=say,
-        white=True,
+        white=True, look_ahead=False,  # its bar is set on sample-by-sample replays, not ~14 features
     )  # fmt: skip
     fits = [replace(f, found_by="closed-loop statistics") for f in sel.fits]
     model = apply_all(nominal, sel.values) if fits else nominal

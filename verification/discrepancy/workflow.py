@@ -93,7 +93,9 @@ class Ambiguity:
             "effects": list(self.effects),
             "lr": self.lr,
             "separate_by": self.separate_by,
-            "decided_by": "ranking rule",
+            "decided_by": "ranking rule"
+            if self.rule.startswith("named by the ranking rule")
+            else "lower residual",
             "rule": self.rule,
             "n_parting": self.n_parting,
             "where": list(self.where) if self.where else None,
@@ -510,16 +512,37 @@ class _Selection:
 
 
 def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_excess_drop, max_effects,
-            n_follow, say, white=False, t_of=None) -> _Selection:  # fmt: skip
+            n_follow, say, white=False, t_of=None, look_ahead=True) -> _Selection:  # fmt: skip
     """Forward selection with joint refits, then a backward pass and the no-effect check (``white``:
     the residual's entries are independent, e.g. scaled feature differences; ``t_of`` maps residual
-    indices to times, s)."""
+    indices to times, s; ``look_ahead``: try pairs when no single step passes far above the floor,
+    :func:`_look_ahead`)."""
     t_of = t_of or (lambda idx: np.asarray(idx, float))
     effective_n = (lambda r: float(np.size(r))) if white else _effective_n
 
     def rss_of(vals):
         r = residual_of_vals(vals)
         return float(r @ r) if np.all(np.isfinite(r)) else float("inf")
+
+    looked = []
+
+    def try_pair(round_fits, values, rss_cur):
+        """The look-ahead's joint fit when a pair passes, else None (its refused step is logged). Once
+        per selection, where the greedy search first stalls: on top of selected effects every pair's
+        replays carry theirs (with a coast, minutes on a 100-row staircase)."""
+        if looked or not (look_ahead and rss_cur > 9 * floor_rss and len(values) + 2 <= max_effects):
+            return None
+        looked.append(len(rounds))
+        say(f"round {len(rounds)}, looking ahead: the round's best three each paired with every candidate")
+        jf, la_fits, la_steps, la_alike = _look_ahead(
+            values, round_fits[:3], cands, residual_of_vals, rss_cur, n, floor_rss, sigma, alpha, effective_n
+        )
+        steps.extend(la_steps)
+        if jf is None:
+            return None
+        rounds.append(la_fits)
+        ambiguous.extend(la_alike)
+        return jf
 
     values: dict = {}
     rss_cur = float(res0 @ res0)
@@ -578,8 +601,12 @@ def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_e
                  and f.rss - fits[0].rss <= 0.1 * gain and not _at_nominal(f.candidate, f.value)]  # fmt: skip
         best, pairs = _settle(alike or fits[:1], values, residual_of_vals, sigma, t_of, rule)
         if _at_nominal(best.candidate, best.value):
-            why = f"the best candidate, {best.effect}, fits at its no-effect value"
-            break
+            jf = try_pair(fits, values, rss_cur)
+            if jf is None:
+                why = f"the best candidate, {best.effect}, fits at its no-effect value"
+                break
+            values, rss_cur, res_cur, status = dict(jf.values), jf.rss, jf.residual, jf.status
+            continue
         jf = refit(list(values) + [best.candidate], {**values, best.candidate: best.value}, residual_of_vals,
                    intervals=False)  # fmt: skip
         if jf.rss > best.rss:
@@ -608,21 +635,12 @@ def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_e
         if failed:
             step["accepted"] = False
             steps.append(step)
-            pair = None
-            if rss_cur > 9 * floor_rss and len(values) + 2 <= max_effects:
-                say(f"round {len(rounds) + 1}b: pairs of effects with the best three of round {len(rounds)}")
-                pair = _look_ahead(values, fits[:3], cands, residual_of_vals, rss_cur, n, floor_rss, sigma,
-                                   alpha, effective_n)  # fmt: skip
-            if pair is None:
+            # (the first's look-alikes of the refused single step are not carried: alone it explained little)
+            jf = try_pair(fits, values, rss_cur)
+            if jf is None:
                 why = failed
                 break
-            # (the first's look-alikes of the refused single step are not carried: alone it explained little)
-            jf, la_fits, extra = pair
-            rounds.append(la_fits)
-            steps.extend(extra)
-            values = dict(jf.values)
-            rss_cur, res_cur = jf.rss, jf.residual
-            status = jf.status
+            values, rss_cur, res_cur, status = dict(jf.values), jf.rss, jf.residual, jf.status
             pair_keys = " + ".join(c.key for c in list(values)[-2:])
             say(f"  + {pair_keys} together (RMS {np.sqrt(rss_cur / n):.3g})")
             continue
@@ -675,7 +693,7 @@ def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_e
                     bool(min(Scale(c).to(v), 1 - Scale(c).to(v)) < 1e-3), jf.n_evaluations, "joint refit", iv)
             )  # fmt: skip
     keys = {c.key for c in values}
-    ambiguous = [a for a in ambiguous if a.effects[0] in keys]
+    ambiguous = [a for a in ambiguous if set(a.effects[0].split(" + ")) <= keys]
     return _Selection(
         values, tuple(fits), rss_cur, tuple(rounds), tuple(ambiguous), tuple(steps), why, status
     )
@@ -695,7 +713,11 @@ def _look_ahead(values, firsts, pool, residual_of_vals, rss_cur, n, floor_rss, s
     other's range (their valley is not where either 1-D fit stopped), the best pair tested as one
     two-parameter step (the dominant-step rule on the floor, both effects away from their no-effect
     values, and at least :data:`LOOK_AHEAD_DROP` of the excess explained).
-    Returns ``(joint fit, the look-ahead's fits, its steps)``, or None when no pair passes."""
+
+    Returns ``(joint fit or None, the look-ahead's fits, its steps, its look-alikes)``: a runner-up
+    pair of other effects within the 95 % LR quantile (2 degrees of freedom) that explains at least
+    90 % of what the best pair explains is reported as ambiguous with it.
+    """
     taken = {c.plant_key or c.loop_key for c in values}
     k = len(values) + 2
     fits, joint = [], {}
@@ -704,11 +726,8 @@ def _look_ahead(values, firsts, pool, residual_of_vals, rss_cur, n, floor_rss, s
         prov = {**values, first: f1.value}
         for c in pool:
             key = frozenset((first, c))
-            if (
-                c is first
-                or key in joint
-                or (c.plant_key or c.loop_key) in taken | {first.plant_key or first.loop_key}
-            ):
+            clash = (c.plant_key or c.loop_key) in taken | {first.plant_key or first.loop_key}
+            if c is first or key in joint or clash:
                 continue
             sc = Scale(c)
             best = None
@@ -718,36 +737,52 @@ def _look_ahead(values, firsts, pool, residual_of_vals, rss_cur, n, floor_rss, s
                 if best is None or jf.rss < best.rss:
                     best = jf
             joint[key] = (first, c, best)
+            how = f"joint with {first.key} = {best.values[first]:.4g}"
             fits.append(Fit(c, best.values[c], float(np.sqrt(best.rss / n)), best.rss, n, bic(best.rss, n, k),
-                            False, best.n_evaluations, f"joint with {first.key}"))  # fmt: skip
-    ok = [(first, c, jf) for first, c, jf in joint.values()
-          if not (_at_nominal(first, jf.values[first]) or _at_nominal(c, jf.values[c]))]  # fmt: skip
+                            False, best.n_evaluations, how))  # fmt: skip
+    fits = tuple(sorted(fits, key=lambda f: f.rss))
+    ok = sorted(
+        ((first, c, jf) for first, c, jf in joint.values()
+         if not (_at_nominal(first, jf.values[first]) or _at_nominal(c, jf.values[c]))),
+        key=lambda p: p[2].rss,
+    )  # fmt: skip
     if not ok:
-        return None
-    first, second, start = min(ok, key=lambda p: p[2].rss)
+        return None, fits, [], []
+    first, second, start = ok[0]
     # found together, neither came first: named in the ranking rule's order (the more common cause first)
     first, second = sorted((first, second), key=lambda c: c.preference)
-    start = replace(start, values={**values, first: start.values[first], second: start.values[second]})
-    jf = refit(list(start.values), start.values, residual_of_vals, intervals=False)
+    order = [*values, first, second]
+    jf = refit(order, {c: start.values[c] for c in order}, residual_of_vals, intervals=False)
     if jf.rss > start.rss:
-        jf = start
-    if any(_at_nominal(c, jf.values[c]) for c in (first, second)):
-        return None
+        jf = replace(start, values={c: start.values[c] for c in order})
     n_eff = effective_n(jf.residual)
     drop = (rss_cur - jf.rss) / max(rss_cur - floor_rss, 1e-300)
     lr = lr_statistic(rss_cur, jf.rss, n_eff)
-    if drop >= 0.5:
-        lr = max(lr, (rss_cur - jf.rss) / max(sigma**2, 1e-300) * n_eff / n)
     threshold = chi2.ppf(1 - alpha, 2)
     step = {"effect": f"{first.key} + {second.key}", "value": [jf.values[first], jf.values[second]],
             "rss_before": rss_cur, "rss_after": jf.rss, "n_eff": n_eff, "lr": lr, "lr_threshold": threshold,
             "excess_explained": drop, "look_ahead": True}  # fmt: skip
+    if drop >= 0.5 and lr <= threshold:
+        lr = step["lr_on_floor"] = (rss_cur - jf.rss) / max(sigma**2, 1e-300) * n_eff / n
     # a wider search than one step has a higher bar: the pair must carry nearly all of the excess, where
     # the dominant single step needs half
     step["accepted"] = bool(lr > threshold and drop >= LOOK_AHEAD_DROP)
-    if not step["accepted"]:
-        return None
-    return jf, tuple(sorted(fits, key=lambda f: f.rss)), [step]
+    if not step["accepted"] or any(_at_nominal(c, jf.values[c]) for c in (first, second)):
+        step["accepted"] = False
+        return None, fits, [step], []
+    alike = []
+    names = {first.key, second.key}
+    for a, b, other in ok[1:]:
+        if {a.key, b.key} == names:
+            continue
+        near = lr_statistic(other.rss, jf.rss, n_eff) < chi2.ppf(0.95, 2)
+        if near and other.rss - jf.rss <= 0.1 * max(rss_cur - jf.rss, 1e-300):
+            alike.append(Ambiguity((f"{first.key} + {second.key}", f"{a.key} + {b.key}"),
+                                   lr_statistic(other.rss, jf.rss, n_eff),
+                                   "a record whose replays under the two pairs differ by more than the floor "
+                                   "(another command sweep)", "named by the lower residual"))  # fmt: skip
+        break
+    return jf, fits, [step], alike
 
 
 def _settle(alike, values, residual_of_vals, sigma, t_of, rule):
