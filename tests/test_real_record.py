@@ -100,6 +100,9 @@ def test_without_the_bridge_supply_diagnose_says_the_real_record_is_unexplained(
     assert best["name"] == "input_gain_scale" and 1.1 < best["parameters"]["scale"] < 1.3  # steep middle
     assert best["rms"] > 0.7 * d["rms_before"]  # and it explains little
     assert "pwm_coast" not in {c["name"] for c in d["candidates"]}
+    # the look-ahead tried pairs and refused its best (a saturation and a gain mimic the curve), logged
+    (pair,) = [s for s in d["steps"] if s.get("look_ahead")]
+    assert pair["accepted"] is False and 0.5 < pair["excess_explained"] < 0.9
     (friction,) = [c for c in d["candidates"] if c["name"] == "coulomb_friction"]
     assert friction["unit"] == "V"  # the spec's units.force, not N·m
 
