@@ -68,8 +68,7 @@ class _SpecBase(StrictModel):
                 try:
                     pwm_coast_state(plant)
                 except ValueError as exc:
-                    why = str(exc).removeprefix("pwm_coast ")
-                    raise ValueError(f"verification.pwm_coast: {why}") from None
+                    raise ValueError(f"verification.pwm_coast: {exc}") from None
         method.check(self)
         return self
 
@@ -344,7 +343,7 @@ def spec_warnings(spec) -> list[str]:
         try:
             pwm_coast_state(plant)
         except ValueError as exc:
-            out.append(f"verification.pwm_supply: diagnose will not try the bridge's coast: {exc}")
+            out.append(f"verification.pwm_supply: diagnose will not try the bridge's coast, which {exc}")
     lam = np.linalg.eigvals(plant.A)
     osc = [z for z in lam if z.imag > 0 and abs(z.imag) * T >= np.pi]
     if osc:

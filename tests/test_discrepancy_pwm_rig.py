@@ -97,6 +97,8 @@ def test_coast_mode_staircase_names_the_friction_and_the_coast_together(tmp_path
     assert len(pair) == 1 and pair[0]["accepted"] and pair[0]["excess_explained"] >= 0.9
     assert any(s["effect"].startswith(("coulomb_friction", "saturation")) and s["accepted"] is False
                for s in d["steps"])  # the single step alone was refused  # fmt: skip
+    first = d["steps"][0]  # the greedy step before the look-ahead
+    assert not first.get("look_ahead") and first["accepted"] is False and first["excess_explained"] < 0.5
 
 
 @pytest.mark.slow

@@ -566,7 +566,7 @@ _HYBRID_CACHE_SIZE = 32
 
 
 def _plant_fingerprint(plant: LinearPlant) -> tuple:
-    fr = tuple((e.velocity_index, float(e.level), np.array(e.column, float)) for e in plant.friction)
+    fr = tuple((e.name, e.velocity_index, float(e.level), np.array(e.column, float)) for e in plant.friction)
     Ed = None if plant.E_disturbance is None else plant.E_disturbance.copy()
     gb = tuple(
         (float(g.width), float(g.stiffness), np.array(g.deflection, float), np.array(g.column, float))
@@ -619,23 +619,24 @@ PWM_DUTY_LEVELS = 1024
 def pwm_coast_state(plant: LinearPlant) -> int:
     """The state whose damping a coasting PWM bridge scales (:attr:`LoopOptions.pwm_coast`): the one
     state the input drives, a motor speed with its back-EMF in ``A`` (a voltage input, the armature
-    inductance neglected). ValueError says why a plant has none (a current state, a current amplifier)."""
+    inductance neglected). ValueError says why a plant has none (a current state, a current amplifier),
+    as a phrase that follows the field's name ("needs ...")."""
     rows = np.flatnonzero(plant.B[:, 0])
     if rows.size != 1:
         raise ValueError(
-            f"pwm_coast needs the input to drive one state, the motor speed (a voltage input, armature "
+            f"needs the input to drive one state, the motor speed (a voltage input, armature "
             f"inductance neglected); B drives {rows.size}"
         )
     j = int(rows[0])
     if not plant.A[j, j] < 0:
         raise ValueError(
-            f"pwm_coast needs back-EMF damping on the state the input drives, x{j + 1}: A[{j}][{j}] is "
+            f"needs back-EMF damping on the state the input drives, x{j + 1}: A[{j}][{j}] is "
             f"{plant.A[j, j]:g}, not negative"
         )
     speeds = {e.velocity_index for e in plant.friction}
     if speeds and j not in speeds:
         raise ValueError(
-            f"pwm_coast needs the input to drive a motor speed; it drives x{j + 1}, which no friction "
+            f"needs the input to drive a motor speed; it drives x{j + 1}, which no friction "
             "element has as its velocity (an armature current?)"
         )
     return j
@@ -646,14 +647,16 @@ class _Coast:
     the back-EMF acts only while the bridge conducts, so the damping ``A[j, j]`` of the driven state
     is scaled by ``1 - pwm_coast (1 - D)``."""
 
-    def __init__(
-        self, base: _Hybrid, plant: LinearPlant, loop: LoopOptions, friction, sensor_lag, max_substep
-    ):
-        self.j, self.base, self.plant = pwm_coast_state(plant), base, plant
+    def __init__(self, base: _Hybrid, plant: LinearPlant, loop: LoopOptions, max_substep):
+        try:
+            self.j = pwm_coast_state(plant)
+        except ValueError as exc:
+            raise ValueError(f"pwm_coast {exc}") from None
+        self.base, self.plant = base, plant
         self.c, self.vs = float(loop.pwm_coast), float(loop.pwm_supply)
         # the base's event grid: the variants only lower one damping term
-        self.args = (friction, sensor_lag, max_substep or base.h_max)
-        self.content = (_content_key(plant), bool(friction), sensor_lag, max_substep, self.c)
+        self.args = (loop.friction, loop.sensor_lag, max_substep or base.h_max)
+        self.content = (_content_key(plant), bool(loop.friction), loop.sensor_lag, max_substep, self.c)
         self.used: dict[_Hybrid, int] = {}  # variant -> its exponential count when first used here
 
     def hybrid(self, u: float) -> _Hybrid:
@@ -683,13 +686,14 @@ _COAST_CACHE_SIZE = 2 * PWM_DUTY_LEVELS  # some 40 kB each with their grids
 
 
 def _content_key(plant: LinearPlant) -> tuple:
-    arr = lambda a: None if a is None else (a.shape, np.asarray(a, float).tobytes())  # noqa: E731
-    return (
-        arr(plant.A), arr(plant.B), arr(plant.C), arr(plant.E_disturbance),
-        tuple((e.name, e.velocity_index, float(e.level), arr(np.asarray(e.column))) for e in plant.friction),
-        tuple((float(g.width), float(g.stiffness), arr(np.asarray(g.deflection)), arr(np.asarray(g.column)))
-              for g in plant.gear_backlash),
-    )  # fmt: skip
+    """:func:`_plant_fingerprint` as a hashable key (arrays as shape and bytes)."""
+
+    def key(x):
+        if isinstance(x, tuple):
+            return tuple(key(v) for v in x)
+        return (x.shape, x.tobytes()) if isinstance(x, np.ndarray) else x
+
+    return key(_plant_fingerprint(plant))
 
 
 def expm_small(A: np.ndarray) -> np.ndarray:
@@ -1082,10 +1086,7 @@ def simulate(
     if isinstance(solver, Exact) and affine is None:
         raise ValueError("Exact() needs a constant, Step or Ramp disturbance; use solver=Stiff()")
     hyb = _hybrid_for(plant, loop.friction, sensor_lag, getattr(solver, "max_substep", None))
-    coast = (
-        _Coast(hyb, plant, loop, loop.friction, sensor_lag, getattr(solver, "max_substep", None))
-        if loop.pwm_coast else None
-    )  # fmt: skip
+    coast = _Coast(hyb, plant, loop, getattr(solver, "max_substep", None)) if loop.pwm_coast else None
     n_expm0 = hyb.n_expm
     record = output_dt is not None
     run = _Run(hyb, dist, record=record)

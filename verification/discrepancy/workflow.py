@@ -78,7 +78,8 @@ class Ambiguity:
     quantile). The named one is chosen by ``rule`` (:func:`ranking_rule`), not by the data.
     ``n_parting``: samples where the two fitted models' outputs differ by more than twice the floor
     (``where``: their time span, s; 0 and None: nowhere in the record). ``separate_by``: the
-    experiment that would separate them.
+    experiment that would separate them. ``decided_by``: "ranking rule", or "lower residual" for two
+    look-ahead pairs (``effects`` then names each pair as ``"a + b"``).
     """
 
     effects: tuple[str, ...]
@@ -87,15 +88,14 @@ class Ambiguity:
     rule: str = ""
     n_parting: int = 0
     where: tuple[float, float] | None = None
+    decided_by: str = "ranking rule"
 
     def as_dict(self) -> dict:
         return {
             "effects": list(self.effects),
             "lr": self.lr,
             "separate_by": self.separate_by,
-            "decided_by": "ranking rule"
-            if self.rule.startswith("named by the ranking rule")
-            else "lower residual",
+            "decided_by": self.decided_by,
             "rule": self.rule,
             "n_parting": self.n_parting,
             "where": list(self.where) if self.where else None,
@@ -524,15 +524,16 @@ def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_e
         r = residual_of_vals(vals)
         return float(r @ r) if np.all(np.isfinite(r)) else float("inf")
 
-    looked = []
+    looked = False
 
     def try_pair(round_fits, values, rss_cur):
         """The look-ahead's joint fit when a pair passes, else None (its refused step is logged). Once
         per selection, where the greedy search first stalls: on top of selected effects every pair's
         replays carry theirs (with a coast, minutes on a 100-row staircase)."""
-        if looked or not (look_ahead and rss_cur > 9 * floor_rss and len(values) + 2 <= max_effects):
+        nonlocal looked
+        if looked or not (look_ahead and rss_cur > FAR * floor_rss and len(values) + 2 <= max_effects):
             return None
-        looked.append(len(rounds))
+        looked = True
         say(f"round {len(rounds)}, looking ahead: the round's best three each paired with every candidate")
         jf, la_fits, la_steps, la_alike = _look_ahead(
             values, round_fits[:3], cands, residual_of_vals, rss_cur, n, floor_rss, sigma, alpha, effective_n
@@ -621,9 +622,9 @@ def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_e
         # far above the floor the residual is one smooth misfit with a handful of effective samples
         # (another effect still missing): a step explaining most of the excess is then judged on the
         # floor's own noise, and the backward pass checks it again once the residual is white
-        dominant = rss_cur > 9 * floor_rss and drop >= 0.5
+        dominant = rss_cur > FAR * floor_rss and drop >= DOMINANT
         if dominant and lr <= chi2.ppf(1 - alpha, 1):
-            lr = (rss_cur - jf.rss) / max(sigma**2, 1e-300) * n_eff / n
+            lr = _floor_lr(rss_cur, jf.rss, sigma, n_eff, n)
             step["lr_on_floor"] = lr
         failed = ""
         if lr <= chi2.ppf(1 - alpha, 1):
@@ -669,8 +670,8 @@ def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_e
             lr = lr_statistic(jr.rss, rss_cur, n_eff)
             # the forward pass's rule for a dominant step: while the residual is still one smooth
             # misfit far above the floor, an effect carrying most of the excess is judged on the floor
-            if jr.rss > 9 * floor_rss and (jr.rss - rss_cur) >= 0.5 * max(jr.rss - floor_rss, 1e-300):
-                lr = max(lr, (jr.rss - rss_cur) / max(sigma**2, 1e-300) * n_eff / n)
+            if jr.rss > FAR * floor_rss and (jr.rss - rss_cur) >= DOMINANT * max(jr.rss - floor_rss, 1e-300):
+                lr = max(lr, _floor_lr(jr.rss, rss_cur, sigma, n_eff, n))
             if lr <= chi2.ppf(1 - alpha, 1):
                 steps.append({"effect": c.key, "dropped": True, "rss_without": jr.rss, "rss_with": rss_cur})
                 values, rss_cur, res_cur = dict(jr.values), jr.rss, jr.residual
@@ -704,6 +705,16 @@ def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_e
 # amplifier saturation at 4.7 V and a 1.5x gain shape its coast-mode S-curve, 81 %, and leave 55x the
 # floor); the right pair on the bench rig explains 93 to 99 %
 LOOK_AHEAD_DROP = 0.9
+
+
+# far above the floor (RSS over FAR x the floor's) the residual is one smooth misfit with a handful of
+# effective samples; a step explaining at least DOMINANT of the excess is then judged on the floor's noise
+FAR, DOMINANT = 9.0, 0.5
+
+
+def _floor_lr(rss0: float, rss1: float, sigma: float, n_eff: float, n: int) -> float:
+    """The LR statistic of a step from ``rss0`` to ``rss1`` judged on the floor's noise ``sigma``."""
+    return (rss0 - rss1) / max(sigma**2, 1e-300) * n_eff / n
 
 
 def _look_ahead(values, firsts, pool, residual_of_vals, rss_cur, n, floor_rss, sigma, alpha, effective_n):
@@ -762,8 +773,8 @@ def _look_ahead(values, firsts, pool, residual_of_vals, rss_cur, n, floor_rss, s
     step = {"effect": f"{first.key} + {second.key}", "value": [jf.values[first], jf.values[second]],
             "rss_before": rss_cur, "rss_after": jf.rss, "n_eff": n_eff, "lr": lr, "lr_threshold": threshold,
             "excess_explained": drop, "look_ahead": True}  # fmt: skip
-    if drop >= 0.5 and lr <= threshold:
-        lr = step["lr_on_floor"] = (rss_cur - jf.rss) / max(sigma**2, 1e-300) * n_eff / n
+    if drop >= DOMINANT and lr <= threshold:
+        lr = step["lr_on_floor"] = _floor_lr(rss_cur, jf.rss, sigma, n_eff, n)
     # a wider search than one step has a higher bar: the pair must carry nearly all of the excess, where
     # the dominant single step needs half
     step["accepted"] = bool(lr > threshold and drop >= LOOK_AHEAD_DROP)
@@ -771,17 +782,15 @@ def _look_ahead(values, firsts, pool, residual_of_vals, rss_cur, n, floor_rss, s
         step["accepted"] = False
         return None, fits, [step], []
     alike = []
-    names = {first.key, second.key}
-    for a, b, other in ok[1:]:
-        if {a.key, b.key} == names:
-            continue
-        near = lr_statistic(other.rss, jf.rss, n_eff) < chi2.ppf(0.95, 2)
-        if near and other.rss - jf.rss <= 0.1 * max(rss_cur - jf.rss, 1e-300):
-            alike.append(Ambiguity((f"{first.key} + {second.key}", f"{a.key} + {b.key}"),
-                                   lr_statistic(other.rss, jf.rss, n_eff),
+    runner_up = next(((a, b, o) for a, b, o in ok[1:] if {a.key, b.key} != {first.key, second.key}), None)
+    if runner_up is not None:
+        a, b, other = runner_up
+        lr_alt = lr_statistic(other.rss, jf.rss, n_eff)
+        if lr_alt < chi2.ppf(0.95, 2) and other.rss - jf.rss <= 0.1 * max(rss_cur - jf.rss, 1e-300):
+            alike.append(Ambiguity((f"{first.key} + {second.key}", f"{a.key} + {b.key}"), lr_alt,
                                    "a record whose replays under the two pairs differ by more than the floor "
-                                   "(another command sweep)", "named by the lower residual"))  # fmt: skip
-        break
+                                   "(another command sweep)", "named by the lower residual",
+                                   decided_by="lower residual"))  # fmt: skip
     return jf, fits, [step], alike
 
 
