@@ -6,31 +6,28 @@ refits) against a named peer on the same plant replay: scipy ``least_squares`` f
 parameters at once from the nominal model (what one does without a selection). One process. The peer's
 answer names every parameter it moved; ours the hidden set.
 
-    python benchmarks/bench_discrepancy.py            # the benchmark row
-    python benchmarks/bench_discrepancy.py --table    # the README table (every case of tests/benchrig.py)
-    python benchmarks/bench_discrepancy.py --table --r-only [--replay closed]   # the same records without u
+    python -m benchmarks.bench_discrepancy            # the benchmark row
+    python -m benchmarks.bench_discrepancy --table    # the README table (every case of benchrigs/joint.py)
+    python -m benchmarks.bench_discrepancy --table --r-only [--replay closed]   # the same records without u
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 
 def _setup(name, t_final=None, seed_offset=0, r_only=False):
-    from servosynth.verification.discrepancy import from_arrays
-
+    from benchrigs import joint as br
     from servosynth import methods
     from servosynth.spec import load_spec
-    from tests import benchrig as br
+    from servosynth.verification.discrepancy import from_arrays
 
     spec_path, gains_path, rec, truth = br.make_case(name, t_final=t_final, seed_offset=seed_offset)
     spec = load_spec(spec_path)
@@ -41,6 +38,7 @@ def _setup(name, t_final=None, seed_offset=0, r_only=False):
 def _peer(spec, data, T):
     """All candidates at once by least squares on the same plant replay (no selection)."""
     from scipy.optimize import least_squares
+
     from servosynth.verification.discrepancy import effects as fx
     from servosynth.verification.discrepancy.command import command_log
     from servosynth.verification.discrepancy.fit import Scale
@@ -102,9 +100,8 @@ def run(verbose=True):
 def table(t_kim=20.0, r_only=False, replay=None, cases=None):
     """Markdown rows: case, named effects, fitted vs true, RMS before -> after vs floor, time
     (``r_only``: the records without their u column, replayed as ``replay``)."""
+    from benchrigs import joint as br
     from servosynth.verification.discrepancy import diagnose
-
-    from tests import benchrig as br
 
     lines = [
         "| case | hidden (true) | named (fitted, 95 % interval) | RMS before → after | replay floor | time |",

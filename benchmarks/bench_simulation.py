@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+
 from servosynth.plants import kim_flexible_joint
 from servosynth.synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
 from servosynth.verification.checks import detect_limit_cycles

@@ -6,7 +6,7 @@ exact adjoint derivatives) against a plain scipy minimisation (BFGS on
 describing function against python-control's, μ* of the linear loop (exact eigenvalue crossings) against
 a bisection on eigenvalues, and sweep throughput with local processes against a Dask LocalCluster with the
 same worker count, and the SCARA pick-and-place with CasADi's CVODES against scipy's Radau at matched
-accuracy. ``python benchmarks/run.py [--quick]``; a few minutes on 2 cores.
+accuracy. ``python -m benchmarks.run [--quick]``; a few minutes on 2 cores.
 """
 
 from __future__ import annotations
@@ -25,10 +25,9 @@ from pathlib import Path
 for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_v, "1")
 
-import numpy as np  # noqa: E402
+import numpy as np  # noqa: E402  (after the BLAS thread settings)
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 
 def _best(fn, repeat=3):
@@ -51,7 +50,7 @@ def _kim():
 
 
 def bench_simulation(quick):
-    import bench_simulation
+    from benchmarks import bench_simulation
 
     r = bench_simulation.run(mc_runs=200 if quick else 1000, verbose=False)
     rows = [
@@ -124,6 +123,7 @@ def bench_synthesis():
 def kim_robust_problem():
     """examples/kim_robust.yaml as a :class:`RobustDelayedOutputProblem` (without the app layer)."""
     import yaml
+
     from servosynth.plants import KimParameters, kim_flexible_joint
     from servosynth.synthesis.delayed_output import DelayedOutputStructure
     from servosynth.synthesis.robust import Requirements, RobustDelayedOutputProblem, plant_set_from_dict
@@ -152,6 +152,7 @@ def bench_robust():
     """Robust synthesis (IPOPT, exact derivatives, every requirement a constraint) against scipy's
     Nelder-Mead on the same worst-case cost plus exact penalties, from the same start."""
     from scipy.optimize import minimize
+
     from servosynth.synthesis.delayed_output import DelayedOutputController
     from servosynth.synthesis.describing_function import predict_limit_cycles
     from servosynth.synthesis.robust import step_figures
@@ -212,6 +213,7 @@ def bench_robust():
 
 def bench_describing_function():
     import control
+
     from servosynth.synthesis.delayed_output import DelayedOutputController
     from servosynth.synthesis.describing_function import predict_limit_cycles, saturation_df
 
@@ -244,7 +246,9 @@ def bench_describing_function():
 
 def bench_mu_star():
     import yaml
+
     from servosynth.plants.kang_scara import KangScara, KangScaraParameters, surrogate_parasitics
+    from servosynth.spec_base import as_matrix
     from servosynth.synthesis.robust_deterministic import (
         design,
         frozen_forms,
@@ -252,8 +256,6 @@ def bench_mu_star():
         linear_mu_star,
         stable_intervals,
     )
-
-    from servosynth.spec_base import as_matrix
 
     md = yaml.safe_load((ROOT / "examples" / "kang_scara.yaml").read_text())["method"]
     robot = KangScara(KangScaraParameters(), surrogate_parasitics())
@@ -296,12 +298,12 @@ def bench_scara_task():
     parasitic states): CVODES vs scipy's Radau, each at the loosest tolerance of a decade grid that gets
     within 1e-6 rad of a tight reference (CVODES at rtol 1e-10) at every sample; CPU seconds, one run."""
     import yaml
+
     from servosynth.plants.kang_scara import KangScara
+    from servosynth.spec_base import as_matrix
     from servosynth.synthesis.robust_deterministic import design
     from servosynth.verification import kang
     from servosynth.verification.robot_sim import Cvodes, ScipyImplicit
-
-    from servosynth.spec_base import as_matrix
 
     ex = yaml.safe_load((ROOT / "examples" / "kang_scara.yaml").read_text())
     md, t = ex["method"], ex["method"]["task"]
@@ -319,9 +321,14 @@ def bench_scara_task():
         try:
             c0 = time.process_time()
             sol = kang.simulate_task(
-                robot, d, task, sample_time=ex["sample_time"], computational_delay=md["computational_delay"],
-                rtol=rtol, atol=rtol * 1e-2,
-            )  # fmt: skip
+                robot,
+                d,
+                task,
+                sample_time=ex["sample_time"],
+                computational_delay=md["computational_delay"],
+                rtol=rtol,
+                atol=rtol * 1e-2,
+            )
             return time.process_time() - c0, sol
         finally:
             kang.simulate_robot = run
@@ -413,7 +420,6 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="smaller Monte-Carlo and sweep")
     args = ap.parse_args(argv)
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
     t0 = time.perf_counter()
     rows, figures = [], {}
     for name, fn in (

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, replace
 
 import numpy as np
+
 from servosynth.plants.linear import FrictionElement, GearBacklash, LinearPlant
 
 

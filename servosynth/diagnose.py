@@ -122,9 +122,12 @@ def updated_spec_text(spec_text: str, spec, diagnosis, source: str) -> str:
             if isinstance(v, dict) and isinstance(old.get(k), dict) and isinstance(node.get(k), dict):
                 update(node[k], old[k], v, path + (k,))
             elif (
-                isinstance(v, list) and isinstance(old.get(k), list) and len(v) == len(old[k])
-                and all(isinstance(x, dict) for x in v) and isinstance(node.get(k), list)
-            ):  # fmt: skip
+                isinstance(v, list)
+                and isinstance(old.get(k), list)
+                and len(v) == len(old[k])
+                and all(isinstance(x, dict) for x in v)
+                and isinstance(node.get(k), list)
+            ):
                 for i, (a, b) in enumerate(zip(old[k], v, strict=True)):
                     if a != b:
                         update(node[k][i], a, b, path + (k, i))
@@ -329,12 +332,15 @@ def build_report(diagnosis, *, spec_path, data_path, updated_spec, updated_text)
             )
             if d.windows
             else ("none",),
-        ),  # fmt: skip
+        ),
         Section("What: every candidate effect, fitted", tuple(what)),
         Section(f"Updated spec: {updated_spec}", (("pre", updated_text),)),
     )
-    meta = {"servosynth_version": __version__, "generated_at": time.strftime("%Y-%m-%d %H:%M:%S"),
-            "generated_s": d.wall_time_s}  # fmt: skip
+    meta = {
+        "servosynth_version": __version__,
+        "generated_at": time.strftime("%Y-%m-%d %H:%M:%S"),
+        "generated_s": d.wall_time_s,
+    }
     return Report("Model-discrepancy diagnosis", sections, meta)
 
 

@@ -206,6 +206,9 @@ def load_gains(path: str | Path, spec=None, spec_path: str | Path | None = None)
         import sys
 
         made_for = data.get("spec", "another spec")
-        print(f"servosynth: warning: {path} was written by synth for {made_for}, not for {spec_path} "
-              "as it is now; its gains are used as they are", file=sys.stderr)  # fmt: skip
+        print(
+            f"servosynth: warning: {path} was written by synth for {made_for}, not for {spec_path} "
+            "as it is now; its gains are used as they are",
+            file=sys.stderr,
+        )
     return data

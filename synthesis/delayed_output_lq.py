@@ -18,6 +18,7 @@ from functools import cached_property
 from typing import Literal
 
 import numpy as np
+
 from servosynth.plants.linear import LinearPlant, as_plant
 from servosynth.synthesis.delayed_output import (
     AugmentedLoop,

@@ -29,6 +29,7 @@ from functools import lru_cache
 
 import numpy as np
 from scipy.optimize import brentq, root
+
 from servosynth.plants.linear import as_plant
 
 LAMBDA_STAR = 2.0 / np.sqrt(np.pi**2 + 4.0)

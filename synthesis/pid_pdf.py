@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+
 from servosynth.plants.nikolic import DCMotor, JointModel
 
 

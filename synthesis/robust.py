@@ -35,6 +35,7 @@ from functools import cached_property
 from typing import Literal
 
 import numpy as np
+
 from servosynth.plants.linear import LinearPlant, as_plant
 from servosynth.synthesis.delayed_output import (
     AugmentedLoop,
@@ -1249,8 +1250,10 @@ def _kkt(nlp: GainNLP, run: IpoptRun) -> tuple[float, float]:
 
 def _verdict(reps, feasible, success, compromise, status, binding) -> str:
     if success:
-        return ("every requirement holds at every plant of the set "
-                "(the linear sampled loop; verify checks the nonlinear one)")  # fmt: skip
+        return (
+            "every requirement holds at every plant of the set "
+            "(the linear sampled loop; verify checks the nonlinear one)"
+        )
     failed = [
         f"{k} at {p.label} ({r.value:.4g} {'>' if r.kind == 'max' else '<'} {r.limit:.4g})"
         for p in reps

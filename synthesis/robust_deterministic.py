@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import eig, schur, solve_continuous_are, solve_continuous_lyapunov
 from scipy.linalg.lapack import dtrsyl as trsyl
+
 from servosynth.plants.kang_scara import KangScara
 from servosynth.plants.linear import zoh
 

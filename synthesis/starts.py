@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import matrix_balance
+
 from servosynth.synthesis.delayed_output import AugmentedLoop
 from servosynth.synthesis.lyapunov import CostBlock, QuadraticCost
 from servosynth.synthesis.nlp import GainNLP, IpoptDriver

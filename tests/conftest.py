@@ -8,23 +8,12 @@ results as the unit tests).
 from __future__ import annotations
 
 import functools
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-import support
 import yaml
 
-ROOT = Path(__file__).parents[1]
-EXAMPLES = ROOT / "examples"
-LINEAR_EXAMPLES = ("dc_motor_servo", "two_mass_drive")
-BUNDLED_EXAMPLES = ("kim_flexible_joint", "kang_scara", "nikolic_rzryry")
-
-
-def example_data(name: str) -> dict:
-    """A fresh mapping of ``examples/<name>.yaml`` (yours to change)."""
-    return support.example(name)
+from tests.support import example_data, light_example, run_cli
 
 
 @pytest.fixture
@@ -45,13 +34,6 @@ def spec_file(tmp_path):
     return write
 
 
-def run_cli(*args, cwd=None) -> subprocess.CompletedProcess:
-    """``python -m servosynth ARGS`` in a fresh interpreter (the real interface, exit code and all)."""
-    return subprocess.run(
-        [sys.executable, "-m", "servosynth", *map(str, args)], capture_output=True, text=True, cwd=cwd
-    )
-
-
 @pytest.fixture(scope="session")
 def kang_design():
     """``kang_design(which, surrogate, lmi)``: the Kang design of the example's ``paper[which]``
@@ -59,7 +41,7 @@ def kang_design():
     from servosynth.plants.kang_scara import KangScara, surrogate_parasitics
     from servosynth.synthesis.robust_deterministic import design
 
-    paper = support.example("kang_scara")["paper"]
+    paper = example_data("kang_scara")["paper"]
 
     @functools.cache
     def get(which: str = "discrete_design", surrogate: str = "butterworth", lmi: bool = False):
@@ -77,11 +59,12 @@ def kang_linear(kang_design):
     (``rho``), Khalil's μ bound over the 7 x 2 frozen grid, the (3.12) bounds; and ``digital``, the
     discrete design's sampled radii [γ1, γ1 + delay, linearised, linearised + delay]."""
     import numpy as np
+
     from servosynth.plants.kang_scara import MU_PAPER, KangScara, surrogate_parasitics
     from servosynth.synthesis.robust_deterministic import frozen_forms, khalil_mu_bound, linear_mu_star
     from servosynth.synthesis.robust_deterministic import sampled_spectral_radius as radius
 
-    ex = support.example("kang_scara")
+    ex = example_data("kang_scara")
     ds = ex["paper"]["discrete_design"]
 
     @functools.cache
@@ -116,10 +99,11 @@ def kang_task_run(kang_design):
     None, t_diverged)`` of the continuous (Fig. 5) design on the example's pick-and-place task with
     the parasitic time constants scaled by ``scale`` (verification/kang.py's criterion)."""
     import numpy as np
+
     from servosynth.plants.kang_scara import KangScara, surrogate_parasitics
     from servosynth.verification.kang import PickAndPlace, instability, simulate_task
 
-    t = support.example("kang_scara")["method"]["task"]
+    t = example_data("kang_scara")["method"]["task"]
     task = PickAndPlace(tuple(map(tuple, t["waypoints"])), tuple(t["durations"]))
 
     @functools.cache
@@ -140,6 +124,7 @@ def kang_mu_star(kang_design, kang_task_run):
     """verification.kang.mu_star_simulation of the Fig. 5 design (Butterworth surrogate) from the
     bracket (5, √30): one geometric bisection step, 5.2332 μ. Its runs are the notes' 5, 5.23, 5.48 μ."""
     import numpy as np
+
     from servosynth.plants.kang_scara import KangScara
     from servosynth.verification.kang import mu_star_simulation
 
@@ -152,10 +137,11 @@ def nikolic_claims():
     """``nikolic_claims(gravity_feedforward)``: verification.nikolic.check_claims with the paper's
     gains (section 3 PID, Table 2 PDF), all joints stepped 1 rad from upright and back."""
     import numpy as np
+
     from servosynth.plants.nikolic import nikolic_robot
     from servosynth.verification.nikolic import check_claims
 
-    ex = support.example("nikolic_rzryry")
+    ex = example_data("nikolic_rzryry")
     paper, m = ex["paper"], ex["method"]
     pid = [np.array(paper["pid"][k][:3], float) for k in ("K_P", "K_I", "K_D")]
     pdf = [np.array(paper["pdf"][k][:3], float) for k in ("K_I", "K_D1", "K_D2")]
@@ -164,9 +150,16 @@ def nikolic_claims():
     @functools.cache
     def get(gravity_feedforward: bool = False):
         return check_claims(
-            nikolic_robot(), pid, pdf, q0, q0 + m["step"], m["t_final"], m["K_theta"],
-            gravity_feedforward, m["overshoot_tol"],
-        )  # fmt: skip
+            nikolic_robot(),
+            pid,
+            pdf,
+            q0,
+            q0 + m["step"],
+            m["t_final"],
+            m["K_theta"],
+            gravity_feedforward,
+            m["overshoot_tol"],
+        )
 
     return get
 
@@ -176,10 +169,11 @@ def nikolic_designs():
     """Single-joint PID and PDF designs of joints 1-3 (three segments) and 4 (gripper), the example's
     method parameters, J_ef over the start and the target pose of the 1 rad step."""
     import numpy as np
+
     from servosynth.plants.nikolic import nikolic_robot
     from servosynth.synthesis.pid_pdf import design_joint
 
-    m = support.example("nikolic_rzryry")["method"]
+    m = example_data("nikolic_rzryry")["method"]
     q0 = np.zeros(3)
     r, rg = nikolic_robot(), nikolic_robot(gripper=True)
     joints = [r.joint_model(i, [q0, q0 + m["step"]]) for i in range(3)]
@@ -196,7 +190,7 @@ def nikolic_gripper_schedule(nikolic_designs):
     from servosynth.synthesis.pid_pdf import pdf_K_I_schedule
 
     d = nikolic_designs[3]
-    steps = support.example("nikolic_rzryry")["method"]["schedule_steps"]
+    steps = example_data("nikolic_rzryry")["method"]["schedule_steps"]
     return pdf_K_I_schedule(d.joint, d.pdf.K_D1, d.pdf.K_D2, steps, fixed_K_I=d.pdf.K_I)
 
 
@@ -205,7 +199,7 @@ def nikolic_nlp(nikolic_designs):
     """The IPOPT cross-check of K_I (pdf_max_K_I_nlp) for the four single-joint PDF designs."""
     from servosynth.synthesis.pid_pdf import pdf_max_K_I_nlp
 
-    m = support.example("nikolic_rzryry")["method"]
+    m = example_data("nikolic_rzryry")["method"]
     return [
         pdf_max_K_I_nlp(d.joint, d.pdf.K_D1, d.pdf.K_D2, m["step"], m["overshoot_tol"])
         for d in nikolic_designs
@@ -216,30 +210,17 @@ def nikolic_nlp(nikolic_designs):
 def gripper_tracking_run():
     """Joint 4 tracking the section 4.2 sinusoid with Table 2's PDF gains (joints 1-3 hold upright)."""
     import numpy as np
+
     from servosynth.plants.nikolic import nikolic_robot
     from servosynth.verification.nikolic import gripper_tracking
 
-    ex = support.example("nikolic_rzryry")
+    ex = example_data("nikolic_rzryry")
     paper, m = ex["paper"], ex["method"]
     pdf = [np.array(paper["pdf"][k][:4], float) for k in ("K_I", "K_D1", "K_D2")]
     s = m["sinusoid"]
     return gripper_tracking(
         nikolic_robot(gripper=True), pdf, np.zeros(4), s["amplitude"], s["omega"], s["t_final"], m["K_theta"]
     )
-
-
-def light_example(name: str) -> dict:
-    """A bundled example with the lighter knobs the command-line tests use (same method, same plant):
-    Kang without the μ* bisection and with two θ2 points; Nikolić without the NLP cross-check and the
-    coupled K_I sweeps (single-joint K_I); Kim as it is."""
-    data = example_data(name)
-    m = data["method"]
-    if name == "kang_scara":
-        m["theta2_grid"] = 2
-        m["mu_star_simulation"] = None
-    elif name == "nikolic_rzryry":
-        m.update(nlp_cross_check=False, coupled_K_I=False, coupled_schedule_steps=None)
-    return data
 
 
 @pytest.fixture(scope="session")

@@ -10,6 +10,8 @@ written with trailing zeros, which the rule above covers.
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
 from decimal import Decimal
 from pathlib import Path
 
@@ -17,6 +19,8 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
+LINEAR_EXAMPLES = ("dc_motor_servo", "two_mass_drive")
+BUNDLED_EXAMPLES = ("kim_flexible_joint", "kang_scara", "nikolic_rzryry")
 
 
 def example(name: str) -> dict:
@@ -56,3 +60,29 @@ def rounds_to(computed: float, printed, slack: float = 1e-6) -> bool:
     """``computed`` rounds to ``printed`` at the printed precision (``slack`` units for a computed
     value sitting on a rounding boundary)."""
     return units_off(computed, printed) <= 0.5 + slack
+
+
+def example_data(name: str) -> dict:
+    """A fresh mapping of ``examples/<name>.yaml`` (yours to change)."""
+    return example(name)
+
+
+def run_cli(*args, cwd=None) -> subprocess.CompletedProcess:
+    """``python -m servosynth ARGS`` in a fresh interpreter (the real interface, exit code and all)."""
+    return subprocess.run(
+        [sys.executable, "-m", "servosynth", *map(str, args)], capture_output=True, text=True, cwd=cwd
+    )
+
+
+def light_example(name: str) -> dict:
+    """A bundled example with the lighter knobs the command-line tests use (same method, same plant):
+    Kang without the μ* bisection and with two θ2 points; Nikolić without the NLP cross-check and the
+    coupled K_I sweeps (single-joint K_I); Kim as it is."""
+    data = example_data(name)
+    m = data["method"]
+    if name == "kang_scara":
+        m["theta2_grid"] = 2
+        m["mu_star_simulation"] = None
+    elif name == "nikolic_rzryry":
+        m.update(nlp_cross_check=False, coupled_K_I=False, coupled_schedule_steps=None)
+    return data

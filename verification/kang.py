@@ -15,6 +15,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+
 from servosynth.plants.kang_scara import MU_PAPER, KangScara
 from servosynth.synthesis.robust_deterministic import (
     RobustDeterministicDesign,

@@ -24,6 +24,7 @@ import itertools
 import time
 
 import numpy as np
+
 from servosynth.plants.linear import as_plant
 from servosynth.verification.simulate import (
     _K,

@@ -14,6 +14,7 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+
 from servosynth.plants.nikolic import NikolicRobot
 from servosynth.verification.robot_sim import (
     RobotSolution,

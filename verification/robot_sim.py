@@ -916,9 +916,12 @@ class _CasadiLoop:
 
             probes = [[[t0], xc0, qm0, qdm0, *ref0], [[t0 + 0.1], xc0 + 0.01, qm0 + 0.2, qdm0 - 0.3, *ref0]]
             cf = _trace(
-                "controller", cfun, [1, nc, n, n, n, n, n],
-                [lambda v: _sx_vector(v, n), lambda v: _sx_vector(v, nc)], probes,
-            )  # fmt: skip
+                "controller",
+                cfun,
+                [1, nc, n, n, n, n, n],
+                [lambda v: _sx_vector(v, n), lambda v: _sx_vector(v, nc)],
+                probes,
+            )
             notes["controller"] = "traced" if cf is not None else "callback"
             if cf is None:
                 cf = _callback("controller", cfun, [1, nc, n, n, n, n, n], [(n, 1), (nc, 1)])
@@ -995,11 +998,18 @@ class _CasadiLoop:
 
             o = self.opts
             F = ca.integrator(
-                f"piece{m}", "cvodes", self.dae, 0.0, [k / m for k in range(1, m + 1)],
-                {"abstol": self.atol * o.tolerance_factor, "reltol": self.rtol * o.tolerance_factor,
-                 "max_num_steps": o.max_num_steps,
-                 "disable_internal_warnings": True},
-            )  # fmt: skip
+                f"piece{m}",
+                "cvodes",
+                self.dae,
+                0.0,
+                [k / m for k in range(1, m + 1)],
+                {
+                    "abstol": self.atol * o.tolerance_factor,
+                    "reltol": self.rtol * o.tolerance_factor,
+                    "max_num_steps": o.max_num_steps,
+                    "disable_internal_warnings": True,
+                },
+            )
             self._integrators[m] = F
         return F
 
@@ -1574,9 +1584,19 @@ def simulate_robot(
                 )
             else:
                 status, t_end, y, fired, first_step, J_cache, counts = _integrate_piece(
-                    loop, solver_cls, t, t_mark, y, funcs, rtol=rtol, atol=atol, h0=h0, max_step=max_step,
-                    J0=J0, on_step=on_step,
-                )  # fmt: skip
+                    loop,
+                    solver_cls,
+                    t,
+                    t_mark,
+                    y,
+                    funcs,
+                    rtol=rtol,
+                    atol=atol,
+                    h0=h0,
+                    max_step=max_step,
+                    J0=J0,
+                    on_step=on_step,
+                )
             stats["n_segments"] += 1
             for key, c in zip(("nfev", "njev", "nlu"), counts, strict=True):
                 stats[key] += int(c)

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq
+
 from servosynth.plants.linear import LinearPlant, as_plant
 
 

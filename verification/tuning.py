@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import minimize
+
 from servosynth.plants.linear import as_plant
 from servosynth.synthesis.delayed_output import DelayedOutputController, augment
 from servosynth.synthesis.describing_function import LimitCyclePrediction, predict_limit_cycles
@@ -302,11 +303,15 @@ def readjust_gains(
         if before.spectral_radius >= 1.0:
             # an unstable linear loop has no equilibrium to cycle about: "no limit cycle" is no answer
             rho = before.spectral_radius
-            status = (f"the linear loop is unstable with these gains (spectral radius {rho:.4g} >= 1): "
-                      "no limit cycle to shrink; nothing tuned")  # fmt: skip
+            status = (
+                f"the linear loop is unstable with these gains (spectral radius {rho:.4g} >= 1): "
+                "no limit cycle to shrink; nothing tuned"
+            )
         elif broken:
-            status = ("no stable limit cycle is predicted at any friction element; gains left as they are, "
-                      f"but they fail {', '.join(broken)}")  # fmt: skip
+            status = (
+                "no stable limit cycle is predicted at any friction element; gains left as they are, "
+                f"but they fail {', '.join(broken)}"
+            )
         else:
             status = "no stable limit cycle is predicted at any friction element; gains left as they are"
         return TuningResult(

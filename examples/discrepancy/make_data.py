@@ -1,25 +1,23 @@
 """Make the example run of examples/discrepancy: Kim's joint as a bench records it, with two effects its
 spec lacks.
 
-The "real" joint is simulated by the project's independent bench rig (tests/benchrig.py: its own
+The "real" joint is simulated by the project's independent bench rig (benchrigs/joint.py: its own
 stick-slip integration, not the replay simulator): the spec's joint (examples/kim_flexible_joint.yaml,
 friction on) under the gains of eq (11), plus a 15 ms computational delay and a 0.2 N·m load torque.
 0.5 mV sensor noise and a 1 mV ADC step inside the loop; the recorder logs y (its own 0.5 mV noise,
 12 bits over 1 V) and the command before the amplifier (16 bits over ±10 V) at jittered instants about
 5 ms apart.
 
-    python examples/discrepancy/make_data.py      # writes run.csv beside this file
+    python -m examples.discrepancy.make_data      # writes run.csv beside this file
 """
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
-HERE = Path(__file__).parent
-sys.path.insert(0, str(HERE.parents[1]))
+from benchrigs import joint as benchrig
 
-from tests import benchrig  # noqa: E402
+HERE = Path(__file__).parent
 
 
 def main() -> None:

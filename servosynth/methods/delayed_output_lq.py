@@ -339,12 +339,16 @@ def _prediction_agreement(predicted: list[dict], simulated, t_final: float, tail
     period = 2 * np.pi / p["omega"]
     tail_s = t_final * tail_fraction
     if period > tail_s / 2:  # the tail must hold two periods for the detector to see one
-        return (f"the stable cycle predicted at {p['element']} ({period:.3g} s period) cannot show in the "
-                f"{tail_s:.3g} s tail the simulation checks; raise verification.t_final to "
-                f"{2 * period / tail_fraction:.3g} s to test it")  # fmt: skip
-    return (f"the stable cycle predicted at {p['element']} ({period:.3g} s period) does not appear in the "
-            "simulated tail: the describing function assumes a sinusoidal slip that never sticks, and the "
-            "simulated friction sticks")  # fmt: skip
+        return (
+            f"the stable cycle predicted at {p['element']} ({period:.3g} s period) cannot show in the "
+            f"{tail_s:.3g} s tail the simulation checks; raise verification.t_final to "
+            f"{2 * period / tail_fraction:.3g} s to test it"
+        )
+    return (
+        f"the stable cycle predicted at {p['element']} ({period:.3g} s period) does not appear in the "
+        "simulated tail: the describing function assumes a sinusoidal slip that never sticks, and the "
+        "simulated friction sticks"
+    )
 
 
 def _structure_json(s: DelayedOutputStructure) -> dict:
@@ -813,7 +817,7 @@ class DelayedOutputLQ(Method):
                 "units": dict(
                     zip(("input", "output"), spec.plant.io_units(), strict=True),
                     force=spec.plant.force_unit(),
-                ),  # fmt: skip
+                ),
                 "limit_cycle": {
                     "predicted": predicted,
                     "simulated": {

@@ -126,8 +126,18 @@ def command_log(t: np.ndarray, u: np.ndarray, T: float, K: int, stamp_error: flo
         held[k] = float(np.median(v))
         spread.append(v - held[k])
     s = np.concatenate(spread)
-    return CommandLog(held, delay, interval, int(ch.size), coverage, True, float(np.sqrt(np.mean(s**2))),
-                      lattice_step(u), s.size / (K + 1), stamp_error)  # fmt: skip
+    return CommandLog(
+        held,
+        delay,
+        interval,
+        int(ch.size),
+        coverage,
+        True,
+        float(np.sqrt(np.mean(s**2))),
+        lattice_step(u),
+        s.size / (K + 1),
+        stamp_error,
+    )
 
 
 def stamp_error(t: np.ndarray) -> float:

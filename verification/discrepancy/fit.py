@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy.optimize import least_squares, minimize_scalar
 from scipy.stats import chi2
+
 from servosynth.verification.discrepancy.effects import Candidate
 
 
@@ -264,9 +265,13 @@ def refit(
     x0 = np.clip([s.to(start[c]) for c, s in zip(cands, scales, strict=True)], 0.0, 1.0)
     r0 = fun(x0)
     res = least_squares(
-        fun, x0, bounds=(np.zeros(len(cands)), np.ones(len(cands))), diff_step=2e-3,
-        max_nfev=max_nfev or 15 * len(cands), x_scale=1.0,
-    )  # fmt: skip
+        fun,
+        x0,
+        bounds=(np.zeros(len(cands)), np.ones(len(cands))),
+        diff_step=2e-3,
+        max_nfev=max_nfev or 15 * len(cands),
+        x_scale=1.0,
+    )
     x, r = (res.x, res.fun) if float(res.fun @ res.fun) <= float(r0 @ r0) else (x0, r0)
     rss = float(r @ r)
     ivs = {}

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 from scipy.interpolate import CubicSpline
+
 from servosynth.plants.linear import LinearPlant
 from servosynth.verification.references import Tabulated
 from servosynth.verification.simulate import LoopOptions, simulate
@@ -203,16 +204,30 @@ def plant_replay(model: Model, held: np.ndarray, T: float, t_cmp: np.ndarray, y0
     applied = amplifier(model.loop, held)
     plant = model.build()
     d = float(model.loop.get("disturbance") or 0.0)
-    opts = model.options(dac_step=None, backlash=0.0, dead_zone=0.0, saturation=None, sensor_lag=None,
-                         sensor_noise=0.0, adc_step=None)  # fmt: skip
+    opts = model.options(
+        dac_step=None,
+        backlash=0.0,
+        dead_zone=0.0,
+        saturation=None,
+        sensor_lag=None,
+        sensor_noise=0.0,
+        adc_step=None,
+    )
     tau = model.loop.get("sensor_lag")
     # a record sampled at the sample instants needs no intersample output (nor its exponentials)
     on_grid = not tau and np.allclose(t_cmp / T, np.round(t_cmp / T), rtol=0.0, atol=1e-9)
     try:
         x0 = rest_state(plant, y0, float(applied[0]), d)
         with np.errstate(all="ignore"):
-            sol = simulate(plant, _Held(T, tuple(applied.tolist())), _ZERO_REF, K * T, loop=opts, x0=x0,
-                           output_dt=None if on_grid else T / n_out)  # fmt: skip
+            sol = simulate(
+                plant,
+                _Held(T, tuple(applied.tolist())),
+                _ZERO_REF,
+                K * T,
+                loop=opts,
+                x0=x0,
+                output_dt=None if on_grid else T / n_out,
+            )
     except (RuntimeError, ValueError, np.linalg.LinAlgError, OverflowError) as exc:
         return Replay(np.full(t_cmp.size, np.nan), applied, np.full((K + 1, 0), np.nan), False, str(exc))
     y, xs = sol.y, (sol.x if on_grid else sol.x[::n_out])
@@ -253,8 +268,9 @@ def closed_replay(model: Model, controller, reference, t_final: float, y0: float
     d = float(model.loop.get("disturbance") or 0.0)
     try:
         with np.errstate(all="ignore"):
-            sol = simulate(plant, ctrl, reference, t_final, loop=model.options(**over),
-                           x0=rest_state(plant, y0, 0.0, d))  # fmt: skip
+            sol = simulate(
+                plant, ctrl, reference, t_final, loop=model.options(**over), x0=rest_state(plant, y0, 0.0, d)
+            )
     except (RuntimeError, ValueError, np.linalg.LinAlgError, OverflowError):
         return None
     return sol if np.all(np.isfinite(sol.y_measured)) else None

@@ -20,6 +20,7 @@ import time
 from dataclasses import replace
 
 import numpy as np
+
 from servosynth.verification.discrepancy import effects as _effects
 from servosynth.verification.discrepancy.command import sampled
 from servosynth.verification.discrepancy.effects import apply_all
@@ -55,14 +56,38 @@ def features(y: np.ndarray, segs, T: float, sigma: float) -> tuple[np.ndarray, n
         dev = tail - tail.mean()
         crossings = np.count_nonzero(np.diff(np.sign(dev[np.abs(dev) > sigma])) != 0) if dev.size > 2 else 0
         rest = np.mean(np.abs(np.diff(tail)) < 2 * sigma) if tail.size > 2 else 1.0
-        f += [t_half, (e[k_pk] - 1.0) * abs(d), k_pk * T, tail.mean() - r1, np.sqrt(np.mean(dev**2)),
-              crossings / (tail.size * T), rest]  # fmt: skip
+        f += [
+            t_half,
+            (e[k_pk] - 1.0) * abs(d),
+            k_pk * T,
+            tail.mean() - r1,
+            np.sqrt(np.mean(dev**2)),
+            crossings / (tail.size * T),
+            rest,
+        ]
         floor += [T / 2, 2 * sigma, 2 * T, sigma, sigma, 0.2, 0.05]
     return np.asarray(f, float), np.asarray(floor, float)
 
 
-def diagnose_closed(nominal: Model, controller, data, t_cmp, y_cmp, y0, sigma, K, T, measurement, warnings,
-                    *, effects, alpha, max_effects, wall0, say):  # fmt: skip
+def diagnose_closed(
+    nominal: Model,
+    controller,
+    data,
+    t_cmp,
+    y_cmp,
+    y0,
+    sigma,
+    K,
+    T,
+    measurement,
+    warnings,
+    *,
+    effects,
+    alpha,
+    max_effects,
+    wall0,
+    say,
+):
     from servosynth.verification.discrepancy.workflow import Diagnosis, _select, _verdict
 
     t_rel = data.t - data.t[0]
@@ -115,10 +140,21 @@ def diagnose_closed(nominal: Model, controller, data, t_cmp, y_cmp, y0, sigma, K
     cands = _effects.all_candidates(ctx, effects)
     say(f"closed-loop replay from r: {len(cands)} candidates, {f_data.size} features of {len(segs)} steps")
     sel = _select(
-        base, cands, lambda vals: z_of(apply_all(base, vals)), z0, z0.size, 1.0,
-        gate=1.5, alpha=alpha, min_excess_drop=0.2, max_effects=max_effects, n_follow=6, say=say,
-        white=True, look_ahead=False,  # its bar is set on sample-by-sample replays, not ~14 features
-    )  # fmt: skip
+        base,
+        cands,
+        lambda vals: z_of(apply_all(base, vals)),
+        z0,
+        z0.size,
+        1.0,
+        gate=1.5,
+        alpha=alpha,
+        min_excess_drop=0.2,
+        max_effects=max_effects,
+        n_follow=6,
+        say=say,
+        white=True,
+        look_ahead=False,  # its bar is set on sample-by-sample replays, not ~14 features
+    )
     fits = [replace(f, found_by="closed-loop statistics") for f in sel.fits]
     model = apply_all(nominal, sel.values) if fits else nominal
     y_before = np.interp(t_cmp, np.arange(K + 1) * T, sol0.y_measured[pre:])
@@ -129,8 +165,13 @@ def diagnose_closed(nominal: Model, controller, data, t_cmp, y_cmp, y0, sigma, K
     )
     y_after = np.interp(t_cmp, np.arange(K + 1) * T, sol1.y_measured[pre:]) if sol1 is not None else y_before
     z_rms0, z_rms1 = float(np.sqrt(np.mean(z0**2))), float(np.sqrt(sel.rss / z0.size))
-    measurement = {**measurement, "features": f_data.tolist(), "feature_floor": floor.tolist(),
-                   "feature_rms_before": z_rms0, "feature_rms_after": z_rms1}  # fmt: skip
+    measurement = {
+        **measurement,
+        "features": f_data.tolist(),
+        "feature_floor": floor.tolist(),
+        "feature_rms_before": z_rms0,
+        "feature_rms_after": z_rms1,
+    }
     rms0 = float(np.sqrt(np.mean((y_before - y_cmp) ** 2)))
     rms1 = float(np.sqrt(np.mean((y_after - y_cmp) ** 2)))
     verdict = _verdict(fits, sel.why_stopped, z_rms0, z_rms1, 1.0, sel.ambiguous)

@@ -41,6 +41,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.stats import chi2
+
 from servosynth.verification.discrepancy import command as _cmd
 from servosynth.verification.discrepancy import effects as _effects
 from servosynth.verification.discrepancy import residual as _res
@@ -314,9 +315,23 @@ def diagnose(
         from servosynth.verification.discrepancy.statistics import diagnose_closed
 
         return diagnose_closed(
-            nominal, controller, data, t_cmp, y_cmp, y0, sigma, K, T, measurement, warnings,
-            effects=effects, alpha=alpha, max_effects=max_effects, wall0=wall0, say=say,
-        )  # fmt: skip
+            nominal,
+            controller,
+            data,
+            t_cmp,
+            y_cmp,
+            y0,
+            sigma,
+            K,
+            T,
+            measurement,
+            warnings,
+            effects=effects,
+            alpha=alpha,
+            max_effects=max_effects,
+            wall0=wall0,
+            say=say,
+        )
 
     if mode == "controller":
         # no u in the record: the command the controller must have issued, from the logged y and r
@@ -352,8 +367,15 @@ def diagnose(
         lo, hi = log.delay_interval
         base = nominal.changed(computational_delay=min(log.delay, 0.999 * T))
         if not (lo - 1e-9 <= d0 <= hi + 1e-9) and abs(log.delay - d0) > 1e-3 * T:
-            cand = Candidate("delay", "computational_delay", "s", (0.0, T), d0, "controller output",
-                             loop_key="computational_delay")  # fmt: skip
+            cand = Candidate(
+                "delay",
+                "computational_delay",
+                "s",
+                (0.0, T),
+                d0,
+                "controller output",
+                loop_key="computational_delay",
+            )
             found_delay = (cand, log.delay, (lo, hi))
         else:
             base = nominal.changed(computational_delay=d0)
@@ -384,10 +406,11 @@ def diagnose(
         # load torque under integral control is the same unknown (its twin through the linear plant)
         cands = [
             replace(c, where="controller integrators at the record start, or a load torque")
-            if c.effect == "command_offset" else c
+            if c.effect == "command_offset"
+            else c
             for c in cands
             if c.effect != "constant_disturbance"
-        ]  # fmt: skip
+        ]
     # what the logged command's own resolution leaves in the replay: replays with the held command
     # dithered by its error (recorder step, recorder noise), against the plain replay
     floor = sigma
@@ -395,8 +418,12 @@ def diagnose(
         # the rebuilt command misses the controller's response to its own sensor noise and ADC error
         # and has the record's noise at the samples instead: replays dithered by both, through the
         # controller (its integrators turn them into a random walk) and the plant
-        s_ctrl = float(np.sqrt((nominal.loop.get("sensor_noise") or sigma) ** 2
-                               + (nominal.loop.get("adc_step") or 0.0) ** 2 / 12))  # fmt: skip
+        s_ctrl = float(
+            np.sqrt(
+                (nominal.loop.get("sensor_noise") or sigma) ** 2
+                + (nominal.loop.get("adc_step") or 0.0) ** 2 / 12
+            )
+        )
         rows = max(1.0, 0.5 * np.count_nonzero(t_rel <= K * T) / (K + 1))
         s_dy = float(np.sqrt(s_ctrl**2 + sigma**2 / rows))
         rng = np.random.default_rng(0)
@@ -422,13 +449,25 @@ def diagnose(
         n_sims += 2
     measurement["replay_floor"] = floor
     measurement["command_resolution"] = log.resolution
-    say(f"plant replay: {len(cands)} candidates, {n} comparison points, noise floor {sigma:.3g}"
-        f" (replay floor {floor:.3g})")  # fmt: skip
+    say(
+        f"plant replay: {len(cands)} candidates, {n} comparison points, noise floor {sigma:.3g}"
+        f" (replay floor {floor:.3g})"
+    )
     sel = _select(
-        base, cands, lambda vals: residual_of(apply_all(base, vals)), res0, n, floor,
-        gate=gate, alpha=alpha, min_excess_drop=min_excess_drop, max_effects=max_effects,
-        n_follow=n_follow, say=say, t_of=lambda idx: t_cmp[idx],
-    )  # fmt: skip
+        base,
+        cands,
+        lambda vals: residual_of(apply_all(base, vals)),
+        res0,
+        n,
+        floor,
+        gate=gate,
+        alpha=alpha,
+        min_excess_drop=min_excess_drop,
+        max_effects=max_effects,
+        n_follow=n_follow,
+        say=say,
+        t_of=lambda idx: t_cmp[idx],
+    )
     fits = list(sel.fits)
     if mode == "controller":
         fits = [replace(f, found_by="plant replay of the command rebuilt by the controller") for f in fits]
@@ -436,10 +475,20 @@ def diagnose(
         cand, value, interval = found_delay
         fits.insert(
             0,
-            Fit(cand, value, float(np.sqrt(sel.rss / n)), sel.rss, n, bic(sel.rss, n, 1), False, 0,
+            Fit(
+                cand,
+                value,
+                float(np.sqrt(sel.rss / n)),
+                sel.rss,
+                n,
+                bic(sel.rss, n, 1),
+                False,
+                0,
                 f"measured from {log.n_changes} command changes ({100 * log.coverage:.0f} % consistent)",
-                interval, "command log"),
-        )  # fmt: skip
+                interval,
+                "command log",
+            ),
+        )
     model = apply_all(base, sel.values) if fits else nominal
     res_after = residual_of(model) if fits else res_nom
     rms0 = float(np.sqrt(rss_nom / n))
@@ -511,8 +560,24 @@ class _Selection:
     refit_status: str
 
 
-def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_excess_drop, max_effects,
-            n_follow, say, white=False, t_of=None, look_ahead=True) -> _Selection:  # fmt: skip
+def _select(
+    base,
+    cands,
+    residual_of_vals,
+    res0,
+    n,
+    sigma,
+    *,
+    gate,
+    alpha,
+    min_excess_drop,
+    max_effects,
+    n_follow,
+    say,
+    white=False,
+    t_of=None,
+    look_ahead=True,
+) -> _Selection:
     """Forward selection with joint refits, then a backward pass and the no-effect check (``white``:
     the residual's entries are independent, e.g. scaled feature differences; ``t_of`` maps residual
     indices to times, s; ``look_ahead``: try pairs when no single step passes far above the floor,
@@ -583,12 +648,18 @@ def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_e
         if len(close) > 1:
             fits = sorted(
                 (
-                    polish(f, lambda v, c=f.candidate, vals=values: residual_of_vals({**vals, c: v}),
-                           n_eff_cur, k=k) if f in close else f
+                    polish(
+                        f,
+                        lambda v, c=f.candidate, vals=values: residual_of_vals({**vals, c: v}),
+                        n_eff_cur,
+                        k=k,
+                    )
+                    if f in close
+                    else f
                     for f in fits
                 ),
                 key=lambda f: f.rss,
-            )  # fmt: skip
+            )
         rounds.append(tuple(fits))
         order = [f.candidate for f in fits]
         # look-alikes: candidates within the 95 % LR quantile of the best (on the best's residual);
@@ -598,8 +669,13 @@ def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_e
         # (and one that explains at least 90 % of what the best explains: on a residual with few
         # effective samples everything is within the quantile)
         gain = max(rss_cur - fits[0].rss, 1e-300)
-        alike = [f for f in fits if lr_statistic(f.rss, fits[0].rss, n_eff_best) < q95
-                 and f.rss - fits[0].rss <= 0.1 * gain and not _at_nominal(f.candidate, f.value)]  # fmt: skip
+        alike = [
+            f
+            for f in fits
+            if lr_statistic(f.rss, fits[0].rss, n_eff_best) < q95
+            and f.rss - fits[0].rss <= 0.1 * gain
+            and not _at_nominal(f.candidate, f.value)
+        ]
         best, pairs = _settle(alike or fits[:1], values, residual_of_vals, sigma, t_of, rule)
         if _at_nominal(best.candidate, best.value):
             jf = try_pair(fits, values, rss_cur)
@@ -608,17 +684,32 @@ def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_e
                 break
             values, rss_cur, res_cur, status = dict(jf.values), jf.rss, jf.residual, jf.status
             continue
-        jf = refit(list(values) + [best.candidate], {**values, best.candidate: best.value}, residual_of_vals,
-                   intervals=False)  # fmt: skip
+        jf = refit(
+            list(values) + [best.candidate],
+            {**values, best.candidate: best.value},
+            residual_of_vals,
+            intervals=False,
+        )
         if jf.rss > best.rss:
-            jf = replace(jf, values={**values, best.candidate: best.value}, rss=best.rss,
-                         residual=residual_of_vals({**values, best.candidate: best.value}))  # fmt: skip
+            jf = replace(
+                jf,
+                values={**values, best.candidate: best.value},
+                rss=best.rss,
+                residual=residual_of_vals({**values, best.candidate: best.value}),
+            )
         n_eff = effective_n(jf.residual)
         lr = lr_statistic(rss_cur, jf.rss, n_eff)
         drop = (rss_cur - jf.rss) / max(rss_cur - floor_rss, 1e-300)
-        step = {"effect": best.candidate.key, "value": jf.values[best.candidate], "rss_before": rss_cur,
-                "rss_after": jf.rss, "n_eff": n_eff, "lr": lr, "lr_threshold": chi2.ppf(1 - alpha, 1),
-                "excess_explained": drop}  # fmt: skip
+        step = {
+            "effect": best.candidate.key,
+            "value": jf.values[best.candidate],
+            "rss_before": rss_cur,
+            "rss_after": jf.rss,
+            "n_eff": n_eff,
+            "lr": lr,
+            "lr_threshold": chi2.ppf(1 - alpha, 1),
+            "excess_explained": drop,
+        }
         # far above the floor the residual is one smooth misfit with a handful of effective samples
         # (another effect still missing): a step explaining most of the excess is then judged on the
         # floor's own noise, and the backward pass checks it again once the residual is white
@@ -628,11 +719,15 @@ def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_e
             step["lr_on_floor"] = lr
         failed = ""
         if lr <= chi2.ppf(1 - alpha, 1):
-            failed = (f"the best further candidate, {best.effect}, is not significant "
-                      f"(LR {lr:.3g} on {n_eff:.0f} effective samples)")  # fmt: skip
+            failed = (
+                f"the best further candidate, {best.effect}, is not significant "
+                f"(LR {lr:.3g} on {n_eff:.0f} effective samples)"
+            )
         elif drop < min_excess_drop:
-            failed = (f"the best further candidate, {best.effect}, explains only {100 * drop:.0f} % of the "
-                      "residual above the noise floor")  # fmt: skip
+            failed = (
+                f"the best further candidate, {best.effect}, explains only {100 * drop:.0f} % of the "
+                "residual above the noise floor"
+            )
         if failed:
             step["accepted"] = False
             steps.append(step)
@@ -651,8 +746,14 @@ def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_e
             if other.effect == best.effect:
                 continue
             lr_alt = lr_statistic(other.rss, best.rss, n_eff_best)
-            ambiguous.append(Ambiguity((best.candidate.key, other.candidate.key), lr_alt,
-                                       separating_experiment(base, best, other), **extra))  # fmt: skip
+            ambiguous.append(
+                Ambiguity(
+                    (best.candidate.key, other.candidate.key),
+                    lr_alt,
+                    separating_experiment(base, best, other),
+                    **extra,
+                )
+            )
         values = dict(jf.values)
         rss_cur, res_cur = jf.rss, jf.residual
         status = jf.status
@@ -690,9 +791,19 @@ def _select(base, cands, residual_of_vals, res0, n, sigma, *, gate, alpha, min_e
         for c, v in values.items():
             iv = jf.intervals.get(c)
             fits.append(
-                Fit(c, v, float(np.sqrt(rss_cur / n)), rss_cur, n, bic(rss_cur, n, len(values)),
-                    bool(min(Scale(c).to(v), 1 - Scale(c).to(v)) < 1e-3), jf.n_evaluations, "joint refit", iv)
-            )  # fmt: skip
+                Fit(
+                    c,
+                    v,
+                    float(np.sqrt(rss_cur / n)),
+                    rss_cur,
+                    n,
+                    bic(rss_cur, n, len(values)),
+                    bool(min(Scale(c).to(v), 1 - Scale(c).to(v)) < 1e-3),
+                    jf.n_evaluations,
+                    "joint refit",
+                    iv,
+                )
+            )
     keys = {c.key for c in values}
     ambiguous = [a for a in ambiguous if set(a.effects[0].split(" + ")) <= keys]
     return _Selection(
@@ -743,20 +854,39 @@ def _look_ahead(values, firsts, pool, residual_of_vals, rss_cur, n, floor_rss, s
             sc = Scale(c)
             best = None
             for q in (0.3, 0.6, 0.95):
-                jf = refit(list(prov) + [c], {**prov, c: sc.back(q)}, residual_of_vals, max_nfev=10 * k,
-                           intervals=False)  # fmt: skip
+                jf = refit(
+                    list(prov) + [c],
+                    {**prov, c: sc.back(q)},
+                    residual_of_vals,
+                    max_nfev=10 * k,
+                    intervals=False,
+                )
                 if best is None or jf.rss < best.rss:
                     best = jf
             joint[key] = (first, c, best)
             how = f"joint with {first.key} = {best.values[first]:.4g}"
-            fits.append(Fit(c, best.values[c], float(np.sqrt(best.rss / n)), best.rss, n, bic(best.rss, n, k),
-                            False, best.n_evaluations, how))  # fmt: skip
+            fits.append(
+                Fit(
+                    c,
+                    best.values[c],
+                    float(np.sqrt(best.rss / n)),
+                    best.rss,
+                    n,
+                    bic(best.rss, n, k),
+                    False,
+                    best.n_evaluations,
+                    how,
+                )
+            )
     fits = tuple(sorted(fits, key=lambda f: f.rss))
     ok = sorted(
-        ((first, c, jf) for first, c, jf in joint.values()
-         if not (_at_nominal(first, jf.values[first]) or _at_nominal(c, jf.values[c]))),
+        (
+            (first, c, jf)
+            for first, c, jf in joint.values()
+            if not (_at_nominal(first, jf.values[first]) or _at_nominal(c, jf.values[c]))
+        ),
         key=lambda p: p[2].rss,
-    )  # fmt: skip
+    )
     if not ok:
         return None, fits, [], []
     first, second, start = ok[0]
@@ -770,9 +900,17 @@ def _look_ahead(values, firsts, pool, residual_of_vals, rss_cur, n, floor_rss, s
     drop = (rss_cur - jf.rss) / max(rss_cur - floor_rss, 1e-300)
     lr = lr_statistic(rss_cur, jf.rss, n_eff)
     threshold = chi2.ppf(1 - alpha, 2)
-    step = {"effect": f"{first.key} + {second.key}", "value": [jf.values[first], jf.values[second]],
-            "rss_before": rss_cur, "rss_after": jf.rss, "n_eff": n_eff, "lr": lr, "lr_threshold": threshold,
-            "excess_explained": drop, "look_ahead": True}  # fmt: skip
+    step = {
+        "effect": f"{first.key} + {second.key}",
+        "value": [jf.values[first], jf.values[second]],
+        "rss_before": rss_cur,
+        "rss_after": jf.rss,
+        "n_eff": n_eff,
+        "lr": lr,
+        "lr_threshold": threshold,
+        "excess_explained": drop,
+        "look_ahead": True,
+    }
     if drop >= DOMINANT and lr <= threshold:
         lr = step["lr_on_floor"] = _floor_lr(rss_cur, jf.rss, sigma, n_eff, n)
     # a wider search than one step has a higher bar: the pair must carry nearly all of the excess, where
@@ -787,10 +925,16 @@ def _look_ahead(values, firsts, pool, residual_of_vals, rss_cur, n, floor_rss, s
         a, b, other = runner_up
         lr_alt = lr_statistic(other.rss, jf.rss, n_eff)
         if lr_alt < chi2.ppf(0.95, 2) and other.rss - jf.rss <= 0.1 * max(rss_cur - jf.rss, 1e-300):
-            alike.append(Ambiguity((f"{first.key} + {second.key}", f"{a.key} + {b.key}"), lr_alt,
-                                   "a record whose replays under the two pairs differ by more than the floor "
-                                   "(another command sweep)", "named by the lower residual",
-                                   decided_by="lower residual"))  # fmt: skip
+            alike.append(
+                Ambiguity(
+                    (f"{first.key} + {second.key}", f"{a.key} + {b.key}"),
+                    lr_alt,
+                    "a record whose replays under the two pairs differ by more than the floor "
+                    "(another command sweep)",
+                    "named by the lower residual",
+                    decided_by="lower residual",
+                )
+            )
     return jf, fits, [step], alike
 
 
@@ -850,8 +994,10 @@ def _verdict(fits, why, rms0, rms1, sigma, ambiguous, *, gate=float("inf"), best
         if a.n_parting:
             w0, w1 = a.where
             part = f"they part by over twice the floor on {a.n_parting} samples, {w0:.3g}-{w1:.3g} s"
-        out += (f"; ambiguous between {' and '.join(a.effects)} ({a.effects[0]} {a.rule.split(' (')[0]}; "
-                f"{part}): to separate them, {a.separate_by}")  # fmt: skip
+        out += (
+            f"; ambiguous between {' and '.join(a.effects)} ({a.effects[0]} {a.rule.split(' (')[0]}; "
+            f"{part}): to separate them, {a.separate_by}"
+        )
     if ambiguous:
         out += f" [{ambiguous[0].rule}]"
     return out + _unexplained(rms1, sigma, gate, best, fits)

@@ -13,6 +13,7 @@ import importlib
 from dataclasses import dataclass
 
 import numpy as np
+
 from servosynth.verification.discrepancy.model import Model
 
 MODULES = (

@@ -23,5 +23,5 @@ def candidates(ctx: Context) -> list[Candidate]:
             loop_key="command_offset",
             preference=8,
             scale="symlog",
-        )  # fmt: skip
+        )
     ]

@@ -7,6 +7,7 @@ Bound: ± the torque the run's largest command holds at rest against that column
 from __future__ import annotations
 
 import numpy as np
+
 from servosynth.verification.discrepancy.effects import Candidate, Context, holding_torque, loop_value
 
 NAME = "constant_disturbance"
@@ -32,5 +33,5 @@ def candidates(ctx: Context) -> list[Candidate]:
             loop_key="disturbance",
             scale="symlog",
             preference=0,
-        )  # fmt: skip
+        )
     ]

@@ -24,9 +24,10 @@ def candidates(ctx: Context) -> list[Candidate]:
         col = cols.get(p.velocity_index)
         if col is None:  # level 0 in the spec: the element's column from the plant at level 1
             col = next(
-                e.column for e in ctx.model.changed(_with(ctx.model.plant, p.name, 1.0)).build().friction
+                e.column
+                for e in ctx.model.changed(_with(ctx.model.plant, p.name, 1.0)).build().friction
                 if e.velocity_index == p.velocity_index
-            )  # fmt: skip
+            )
         hi = holding_torque(plant, p.velocity_index, col, ctx.u_peak)
         out.append(
             Candidate(
@@ -39,7 +40,7 @@ def candidates(ctx: Context) -> list[Candidate]:
                 plant_key=p.name,
                 scale="log0",
                 preference=2,
-            )  # fmt: skip
+            )
         )
     return out
 

@@ -23,5 +23,5 @@ def candidates(ctx: Context) -> list[Candidate]:
             scale="log0",
             convex=False,
             preference=1,
-        )  # fmt: skip
+        )
     ]

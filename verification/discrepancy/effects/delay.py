@@ -25,5 +25,5 @@ def candidates(ctx: Context) -> list[Candidate]:
             "controller output",
             loop_key="computational_delay",
             preference=2,
-        )  # fmt: skip
+        )
     ]

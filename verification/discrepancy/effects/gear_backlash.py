@@ -9,6 +9,7 @@ a play much wider than any deflection the drive can make would leave the joint l
 from __future__ import annotations
 
 import numpy as np
+
 from servosynth.plants.parameters import Role
 from servosynth.verification.discrepancy.effects import Candidate, Context, holding_torque
 
@@ -43,6 +44,6 @@ def candidates(ctx: Context) -> list[Candidate]:
                 scale="log0",
                 convex=False,
                 preference=4,
-            )  # fmt: skip
+            )
         )
     return out

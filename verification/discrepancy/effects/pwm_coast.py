@@ -38,5 +38,5 @@ def candidates(ctx: Context) -> list[Candidate]:
             f"H-bridge, supply {float(supply):.4g} input units",
             loop_key="pwm_coast",
             preference=7,
-        )  # fmt: skip
+        )
     ]

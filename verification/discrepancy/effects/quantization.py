@@ -27,5 +27,5 @@ def candidates(ctx: Context) -> list[Candidate]:
             scale="log",
             convex=False,
             preference=5,
-        )  # fmt: skip
+        )
     ]

@@ -28,5 +28,5 @@ def candidates(ctx: Context) -> list[Candidate]:
             none_at=hi if nominal is None else None,
             scale="log",
             preference=2,
-        )  # fmt: skip
+        )
     ]

@@ -25,5 +25,5 @@ def candidates(ctx: Context) -> list[Candidate]:
             none_at=lo,
             scale="log",
             preference=3,
-        )  # fmt: skip
+        )
     ]

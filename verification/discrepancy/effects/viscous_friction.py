@@ -7,6 +7,7 @@ command holds at rest there.
 from __future__ import annotations
 
 import numpy as np
+
 from servosynth.plants.parameters import Role
 from servosynth.verification.discrepancy.effects import Candidate, Context, holding_torque
 
@@ -38,7 +39,7 @@ def candidates(ctx: Context) -> list[Candidate]:
                 plant_key=p.name,
                 scale="log0",
                 preference=4,
-            )  # fmt: skip
+            )
         )
     return out
 
