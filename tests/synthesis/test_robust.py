@@ -115,7 +115,9 @@ def test_worst_case_objective_is_no_worse_than_the_single_plant_optimum_over_the
     res = prob.solve(n_starts=1)
     assert res.success
     assert res.objective_value <= worst_single * (1 + 1e-9)
-    assert res.objective_value >= single.cost  # the nominal plant alone is a relaxation
+    # the nominal plant alone is a relaxation; both are IPOPT optima at its tol 1e-8, so they may tie to
+    # that tolerance (they agreed to 2e-14 relative, in either order, on two machines)
+    assert res.objective_value >= single.cost * (1 - 1e-8)
 
 
 def test_conflicting_requirements_are_reported_as_a_search_result_with_the_binding_constraint():
