@@ -232,7 +232,8 @@ for _m in APP:
 
 def _copy() -> Path:
     dst = Path(tempfile.mkdtemp(prefix="servosynth-mutant-"))
-    shutil.copytree(ROOT, dst / "repo", ignore=IGNORE)
+    # keep servosynth/plants -> ../plants as links: a copied folder would hold a second, unmutated module
+    shutil.copytree(ROOT, dst / "repo", ignore=IGNORE, symlinks=True)
     return dst / "repo"
 
 
