@@ -303,7 +303,7 @@ def bench_scara_task():
     from servosynth.spec_base import as_matrix
     from servosynth.synthesis.robust_deterministic import design
     from servosynth.verification import kang
-    from servosynth.verification.robot_sim import Cvodes, ScipyImplicit
+    from servosynth.verification.robot import Cvodes, ScipyImplicit
 
     ex = yaml.safe_load((ROOT / "examples" / "kang_scara.yaml").read_text())
     md, t = ex["method"], ex["method"]["task"]

@@ -204,7 +204,7 @@ class JointModel:
 
 @dataclass(frozen=True)
 class NikolicRobot:
-    """Coupled RzRyRy robot driven by DC motors through gears (protocol of verification.robot_sim)."""
+    """Coupled RzRyRy robot driven by DC motors through gears (protocol of verification.robot)."""
 
     params: RzRyRyParameters = field(default_factory=RzRyRyParameters)
 

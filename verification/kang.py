@@ -25,7 +25,7 @@ from servosynth.synthesis.robust_deterministic import (
     sampled_controller,
     sampled_spectral_radius,
 )
-from servosynth.verification.robot_sim import RobotSolution, sequence_reference, simulate_robot
+from servosynth.verification.robot import RobotSolution, sequence_reference, simulate_robot
 
 
 @dataclass(frozen=True)
@@ -57,7 +57,7 @@ class PickAndPlace:
 @dataclass(frozen=True)
 class _Traceable:
     """The continuous law (3.8)-(3.11) with its prefilters, written so that the
-    :class:`~servosynth.verification.robot_sim.Cvodes` strategy can trace it: no float casts of the
+    :class:`~servosynth.verification.robot.Cvodes` strategy can trace it: no float casts of the
     reference, a norm whose derivative exists at z = 0. Same numbers as ``continuous_controller``."""
 
     law: object

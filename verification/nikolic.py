@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from servosynth.plants.nikolic import NikolicRobot
-from servosynth.verification.robot_sim import (
+from servosynth.verification.robot import (
     RobotSolution,
     simulate_robot,
     sinusoid_reference,

@@ -41,7 +41,7 @@ PRELOAD = (
     "scipy.integrate",
     "servosynth.verification.simulate",
     "servosynth.verification.lockstep",
-    "servosynth.verification.robot_sim",
+    "servosynth.verification.robot",
 )
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 _MAIN_PATH = "SERVOSYNTH_POOL_MAIN_PATH"

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from servosynth.verification.robot_sim import (
+from servosynth.verification.robot import (
     RobotSolution,
     point_to_point_reference,
     sequence_reference,

@@ -12,7 +12,7 @@ from servosynth.synthesis.robust_deterministic import design
 from servosynth.verification import kang
 from servosynth.verification.kang import PickAndPlace, instability, simulate_task
 from servosynth.verification.nikolic import pid_servos, simulate_step
-from servosynth.verification.robot_sim import Cvodes, ScipyImplicit
+from servosynth.verification.robot import Cvodes, ScipyImplicit
 
 EXAMPLES = Path(__file__).parents[2] / "examples"
 KANG = yaml.safe_load((EXAMPLES / "kang_scara.yaml").read_text())
