@@ -25,7 +25,8 @@ from servosynth.synthesis.robust_deterministic import (
     sampled_controller,
     sampled_spectral_radius,
 )
-from servosynth.verification.robot import RobotSolution, sequence_reference, simulate_robot
+from servosynth.verification.references import Waypoints
+from servosynth.verification.robot import RobotSolution, simulate_robot
 
 
 @dataclass(frozen=True)
@@ -45,8 +46,9 @@ class PickAndPlace:
     def t_final(self) -> float:
         return float(sum(self.durations))
 
-    def reference(self):
-        return sequence_reference([np.asarray(w, float) for w in self.waypoints], list(self.durations))
+    def reference(self) -> Waypoints:
+        """The task as joint reference: 7th-order moves through the waypoints."""
+        return Waypoints(self.waypoints, self.durations)
 
     def peak_velocity(self) -> float:
         # 7th-order rest-to-rest: peak velocity 35/16 · Δ / duration
@@ -111,7 +113,7 @@ def simulate_task(
     ``payload`` (kg) is held between ``task.t_pick`` and ``task.t_place`` (the whole run if no t_pick).
     """
     ref = task.reference()
-    ref0 = ref(0.0)
+    ref0 = ref.derivatives(0.0)
     r0 = (tuple(ref0[0]), tuple(ref0[1]))
     if sample_time is None:
         c = continuous_controller(robot, design.law, r0)

@@ -16,12 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from servosynth.plants.nikolic import NikolicRobot
-from servosynth.verification.robot import (
-    RobotSolution,
-    simulate_robot,
-    sinusoid_reference,
-    step_reference,
-)
+from servosynth.verification.references import Sinusoid, Step
+from servosynth.verification.robot import RobotSolution, simulate_robot
 
 
 @dataclass(frozen=True)
@@ -127,9 +123,8 @@ def simulate_step(
 ) -> tuple[RobotSolution, StepMetrics]:
     """Step all joints from ``q0`` to ``q1`` (rad) at t = 0 on the coupled robot."""
     lim = robot.torque_limit() if saturate else None
-    sol = simulate_robot(
-        robot, servos, step_reference(q0, q1), t_final, torque_limit=lim, q0=np.asarray(q0, float), **kw
-    )
+    q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
+    sol = simulate_robot(robot, servos, Step(q1 - q0, 0.0, q0), t_final, torque_limit=lim, q0=q0, **kw)
     return sol, step_metrics(sol, robot, q0, q1)
 
 
@@ -146,7 +141,7 @@ def simulate_sinusoid(
     """Hold ``q0`` and track ``q0[joint] + amplitude sin(omega t)`` on ``joint``."""
     a = np.zeros(robot.n_joints)
     a[joint] = amplitude
-    ref = sinusoid_reference(a, omega, offset=np.asarray(q0, float))
+    ref = Sinusoid(a, omega, offset=np.asarray(q0, float))
     return simulate_robot(robot, servos, ref, t_final, torque_limit=robot.torque_limit(), q0=q0, **kw)
 
 

@@ -8,15 +8,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from servosynth.verification.robot import (
-    RobotSolution,
-    point_to_point_reference,
-    sequence_reference,
-    simulate_robot,
-    sinusoid_reference,
-    siso_state_space,
-    step_reference,
-)
+from servosynth.verification.references import PointToPoint, Step, Waypoints
+from servosynth.verification.robot import RobotSolution, simulate_robot, siso_state_space
 
 matplotlib.use("Agg")
 
@@ -147,7 +140,8 @@ def arm_rhs(arm, tau_fun):
     return f
 
 
-PICK = sequence_reference([[0.0, 0.0], [1.0, -0.8], [1.0, -0.8], [0.0, 0.0]], [2.0, 1.0, 2.0])
+PICK = Waypoints([[0.0, 0.0], [1.0, -0.8], [1.0, -0.8], [0.0, 0.0]], [2.0, 1.0, 2.0])
+REST = Step([0.0])  # one joint, zero reference
 
 
 # ----------------------------------------------------------------------------------------------
@@ -157,9 +151,7 @@ PICK = sequence_reference([[0.0, 0.0], [1.0, -0.8], [1.0, -0.8], [0.0, 0.0]], [2
 
 def test_one_dof_viscous_constant_torque_matches_analytic():
     m, b, tau0 = 2.0, 0.5, 1.5
-    sol = simulate_robot(
-        Mass(m, b), Torque(lambda t: [tau0]), step_reference([0.0], [0.0]), 10.0, output_dt=0.01
-    )
+    sol = simulate_robot(Mass(m, b), Torque(lambda t: [tau0]), REST, 10.0, output_dt=0.01)
     t = sol.t
     qd = tau0 / b * (1 - np.exp(-b * t / m))
     q = tau0 / b * (t - m / b * (1 - np.exp(-b * t / m)))
@@ -175,7 +167,7 @@ def test_saturated_command_with_sliding_friction_matches_analytic():
     sol = simulate_robot(
         Mass(m, b, c),
         Torque(lambda t: [10.0]),
-        step_reference([0.0], [0.0]),
+        REST,
         8.0,
         torque_limit=lim,
         qd0=[v0],
@@ -198,7 +190,7 @@ def test_two_link_pid_matches_dop853_reference():
 
     def f(t, x):
         q, qd, xc = x[:2], x[2:4], x[4:]
-        r = PICK(t)
+        r = PICK.derivatives(t)
         tau = ctrl.output(t, xc, q, qd, r)
         qdd = np.linalg.solve(arm.mass_matrix(q), tau - arm.bias_torque(q, qd))
         return np.concatenate([qd, qdd, ctrl.derivative(t, xc, q, qd, r)])
@@ -217,11 +209,11 @@ def test_coupled_torque_saturation_matches_dop853_reference():
     arm = Arm(g=9.81)
     ctrl = PD([400.0, 200.0], [40.0, 20.0])
     lim = np.array([6.0, 2.0])
-    ref = step_reference([0.0, 0.0], [1.0, -0.8])
+    ref = Step([1.0, -0.8])
     sol = simulate_robot(arm, ctrl, ref, 1.5, q0=[0.0, 0.0], torque_limit=lim, output_dt=0.01)
 
     def tau(t, q, qd):
-        return np.clip(ctrl.output(t, None, q, qd, ref(t)), -lim, lim)
+        return np.clip(ctrl.output(t, None, q, qd, ref.derivatives(t)), -lim, lim)
 
     r = solve_ivp(
         arm_rhs(arm, tau), (0, 2.0), np.zeros(4), method="DOP853", rtol=1e-13, atol=1e-15, t_eval=sol.t
@@ -236,7 +228,7 @@ def test_payload_schedule_and_disturbance_match_analytic():
     sol = simulate_robot(
         light,
         Torque(lambda t: [tau0]),
-        step_reference([0.0], [0.0]),
+        REST,
         3.0,
         output_dt=0.01,
         robot_schedule=[(t_s, heavy)],
@@ -259,7 +251,7 @@ def test_stuck_joint_stays_stuck_while_the_coupled_joint_moves():
     arm = Arm(coulomb=(1.0, 0.3))
     tau = np.array([0.4, 0.5])  # joint 1 below its level even with joint 2's reaction; joint 2 above
     q0 = np.array([0.2, 0.5])
-    sol = simulate_robot(arm, Torque(lambda t: tau), step_reference(q0, q0), 2.0, q0=q0, output_dt=0.01)
+    sol = simulate_robot(arm, Torque(lambda t: tau), Step([0.0, 0.0], offset=q0), 2.0, q0=q0, output_dt=0.01)
     assert sol.stats["success"]
     assert np.all(sol.qd[:, 0] == 0.0) and np.all(sol.q[:, 0] == q0[0]) and np.all(sol.stuck[:, 0])
     assert np.all(np.abs(sol.friction[:, 0]) <= 1.0) and not sol.stuck[1:, 1].any()
@@ -285,7 +277,7 @@ def test_stuck_joint_stays_stuck_while_the_coupled_joint_moves():
 
 def test_ramped_torque_breaks_away_at_the_level():
     m, c, k = 2.0, 0.8, 0.5  # no viscous friction: after breakaway qd = k (t - t*)^2 / (2 m)
-    sol = simulate_robot(Mass(m, 0.0, c), Torque(lambda t: [k * t]), step_reference([0.0], [0.0]), 4.0)
+    sol = simulate_robot(Mass(m, 0.0, c), Torque(lambda t: [k * t]), REST, 4.0)
     t_star = c / k
     t_break = sol.t[np.flatnonzero(sol.stuck[:, 0])[-1]]
     assert t_break == pytest.approx(t_star, abs=1e-10)
@@ -302,7 +294,7 @@ def test_coupled_breakaway_time_from_constrained_dynamics():
     arm = Arm(g=9.81, coulomb=(3.0, 0.0))
     q0 = np.array([np.pi / 2, 0.3])  # link 1 upright: no gravity torque on joint 1 at rest
     k = 2.0
-    sol = simulate_robot(arm, Torque(lambda t: [k * t, 0.0]), step_reference(q0, q0), 0.6, q0=q0)
+    sol = simulate_robot(arm, Torque(lambda t: [k * t, 0.0]), Step([0.0, 0.0], offset=q0), 0.6, q0=q0)
 
     def f(t, x):
         q, qd = np.array([q0[0], x[0]]), np.array([0.0, x[1]])
@@ -324,7 +316,7 @@ def test_coupled_breakaway_time_from_constrained_dynamics():
 
 def test_coasting_joint_stops_and_stays_stopped():
     m, b, c, v0 = 1.5, 0.4, 0.6, 2.0
-    sol = simulate_robot(Mass(m, b, c), Torque(lambda t: [0.3]), step_reference([0.0], [0.0]), 10.0, qd0=[v0])
+    sol = simulate_robot(Mass(m, b, c), Torque(lambda t: [0.3]), REST, 10.0, qd0=[v0])
     # sliding: m qdd = 0.3 - b qd - c, stops when qd = 0 and stays (|0.3| < c)
     a = (0.3 - c) / b
     t_s = m / b * np.log((v0 - a) / -a)
@@ -339,9 +331,7 @@ def test_coasting_joint_stops_and_stays_stopped():
 
 def test_sliding_joint_reverses_when_the_torque_exceeds_the_level():
     m, b, c, tau0, v0 = 1.0, 0.0, 0.5, -1.5, 1.0
-    sol = simulate_robot(
-        Mass(m, b, c), Torque(lambda t: [tau0]), step_reference([0.0], [0.0]), 2.0, qd0=[v0], output_dt=0.01
-    )
+    sol = simulate_robot(Mass(m, b, c), Torque(lambda t: [tau0]), REST, 2.0, qd0=[v0], output_dt=0.01)
     t1 = v0 / ((c - tau0) / m)  # decelerates at (tau0 - c)/m, then accelerates back at (tau0 + c)/m
     q1 = v0 * t1 / 2
     t = sol.t
@@ -362,7 +352,7 @@ def _lag(tc):
 def test_stiff_actuator_converges_to_the_rigid_loop_at_order_tau():
     arm = Arm(g=9.81, coulomb=(0.0, 0.0))
     ctrl = PD([100.0, 50.0], [20.0, 10.0])
-    ref = point_to_point_reference([0.0, 0.0], [1.0, -0.8], 1.5)
+    ref = PointToPoint([0.0, 0.0], [1.0, -0.8], 1.5)
     base = simulate_robot(arm, ctrl, ref, 2.0, output_dt=0.005)
     errs = []
     for scale in (1.0, 0.5):
@@ -451,7 +441,7 @@ def test_sampled_controller_with_zoh_and_delay_matches_a_hand_written_loop(delay
     arm = Arm(g=9.81)
     T = 8e-3
     ctrl = SampledPID(T, [60.0, 20.0], [20.0, 10.0], [4.0, 1.0])
-    ref = point_to_point_reference([0.0, 0.0], [0.8, -0.6], 1.0)
+    ref = PointToPoint([0.0, 0.0], [0.8, -0.6], 1.0)
     t_final = 1.6
     sol = simulate_robot(
         arm, ctrl, ref, t_final, computational_delay=delay, output_dt=T, rtol=1e-10, atol=1e-12
@@ -463,7 +453,7 @@ def test_sampled_controller_with_zoh_and_delay_matches_a_hand_written_loop(delay
     n_samples = int(round(t_final / T))
     for k in range(n_samples):
         tk = k * T
-        u, state = ctrl.step(state, x[:2].copy(), x[2:].copy(), ref(tk))
+        u, state = ctrl.step(state, x[:2].copy(), x[2:].copy(), ref.derivatives(tk))
         pieces = [(tk, tk + delay, u_prev), (tk + delay, tk + T, u)] if delay else [(tk, tk + T, u)]
         for a, b, uu in pieces:
             r = solve_ivp(
@@ -495,9 +485,7 @@ class Staircase:
 def test_stuck_joint_breaks_away_at_the_zoh_instant_that_exceeds_the_level():
     # u_k = 0.3 k applied at kT + delay: the first command above the 1 N·m level is u_4 = 1.2, at 4T + d
     m, c, T, d = 1.0, 1.0, 0.01, 0.004
-    sol = simulate_robot(
-        Mass(m, 0.0, c), Staircase(T, 0.3), step_reference([0.0], [0.0]), 0.06, computational_delay=d
-    )
+    sol = simulate_robot(Mass(m, 0.0, c), Staircase(T, 0.3), REST, 0.06, computational_delay=d)
     t_break = sol.t[np.flatnonzero(~sol.stuck[:, 0])[0]]
     assert t_break == pytest.approx(4 * T + d, abs=1e-12)
     assert np.all(sol.qd[sol.t < 4 * T + d, 0] == 0.0)
@@ -506,14 +494,14 @@ def test_stuck_joint_breaks_away_at_the_zoh_instant_that_exceeds_the_level():
 
 
 # ----------------------------------------------------------------------------------------------
-# Divergence, references, result object
+# Divergence, reference shapes, result object
 # ----------------------------------------------------------------------------------------------
 
 
 def test_unstable_loop_stops_early_with_diverged_flag_at_the_bound():
     arm = Arm()
     ctrl = PD([-20.0, -10.0], [0.0, 0.0])  # positive feedback
-    ref = step_reference([0.0, 0.0], [0.1, 0.1])
+    ref = Step([0.1, 0.1])
     sol = simulate_robot(arm, ctrl, ref, 50.0, q0=[0.0, 0.0], q_bound=10.0)
     assert sol.diverged and sol.t_diverged < 50.0
     assert np.max(np.abs(sol.q[-1])) == pytest.approx(10.0, rel=1e-8)
@@ -524,19 +512,16 @@ def test_unstable_loop_stops_early_with_diverged_flag_at_the_bound():
     assert not stable.diverged and stable.t_diverged is None
 
 
-def test_references_have_consistent_derivatives_and_end_points():
-    p = sequence_reference([[0.0, 1.0], [1.0, -1.0], [1.0, -1.0], [0.5, 0.0]], [1.0, 0.5, 2.0])
-    assert (
-        np.allclose(p(0.0)[0], [0, 1])
-        and np.allclose(p(1.2)[0], [1, -1])
-        and np.allclose(p(9.0)[0], [0.5, 0])
-    )
-    for ref in (p, sinusoid_reference([np.pi / 12, 0.1], 2 * np.pi, [0.0, 0.3])):
-        for t in (0.3, 1.7, 2.9):
-            h = 1e-6
-            assert np.allclose((ref(t + h)[0] - ref(t - h)[0]) / (2 * h), ref(t)[1], atol=1e-7)
-            assert np.allclose((ref(t + h)[1] - ref(t - h)[1]) / (2 * h), ref(t)[2], atol=1e-5)
-    assert np.allclose(p(0.999999)[1], 0.0, atol=1e-10)  # rest-to-rest: zero velocity at the ends
+def test_a_scalar_reference_on_one_joint_is_the_one_vector_reference():
+    m, b = 2.0, 0.5
+    ctrl = PD([20.0], [3.0])
+    runs = [
+        simulate_robot(Mass(m, b, 0.2), ctrl, ref, 2.0, output_dt=0.01) for ref in (Step(0.5), Step([0.5]))
+    ]
+    np.testing.assert_array_equal(runs[0].q, runs[1].q)
+    np.testing.assert_array_equal(runs[0].ref, runs[1].ref)
+    with pytest.raises(ValueError, match="one value per joint"):
+        simulate_robot(Arm(), ctrl, Step(0.5), 1.0)
 
 
 def test_solution_helpers_and_plot():

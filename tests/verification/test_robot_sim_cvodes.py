@@ -12,7 +12,8 @@ from servosynth.synthesis.robust_deterministic import design
 from servosynth.verification import kang
 from servosynth.verification.kang import PickAndPlace, instability, simulate_task
 from servosynth.verification.nikolic import pid_servos, simulate_step
-from servosynth.verification.robot import Cvodes, ScipyImplicit
+from servosynth.verification.references import PointToPoint, Ramp, Sinusoid, Step, Tabulated, Waypoints
+from servosynth.verification.robot import Cvodes, ScipyImplicit, simulate_robot
 
 EXAMPLES = Path(__file__).parents[2] / "examples"
 KANG = yaml.safe_load((EXAMPLES / "kang_scara.yaml").read_text())
@@ -90,3 +91,49 @@ def test_nikolic_coupled_step_matches_radau():
     # the default for this robot stays Radau, and says why
     auto, _ = simulate_step(r, servos, q0, q1, 0.01)
     assert auto.stats["solver"] == "scipy.integrate.Radau" and "robot" in auto.stats["solver_choice"]
+
+
+class _Pendulum:
+    """Two uncoupled damped joints with a little Coulomb friction (numpy code that traces)."""
+
+    n_joints = 2
+    coulomb = np.array([0.05, 0.02])
+
+    def mass_matrix(self, q):
+        return np.diag([1.0 + 0.0 * q[0], 0.5 + 0.0 * q[1]])
+
+    def bias_torque(self, q, qd):
+        return 0.2 * qd + np.array([0.3 * np.sin(q[0]), 0.0 * q[1]])
+
+
+class _PD:
+    n_states = 0
+
+    def derivative(self, t, xc, q, qd, ref):
+        return np.zeros(0)
+
+    def output(self, t, xc, q, qd, ref):
+        return 40.0 * (ref[0] - q) + 8.0 * (ref[1] - qd)
+
+
+@pytest.mark.parametrize(
+    ("ref", "traced"),
+    [
+        (Step([0.5, -0.2], 0.1), True),
+        (Ramp([0.5, -0.2], 0.1), True),
+        (Sinusoid([0.3, 0.1], [4.0, 2.0], 0.0, [0.0, 0.2]), True),
+        (PointToPoint([0.0, 0.0], [0.6, -0.4], 0.5, 0.1), True),
+        (Waypoints([[0.0, 0.0], [0.6, -0.4], [0.6, -0.4], [0.0, 0.1]], [0.3, 0.2, 0.3]), True),
+        (Tabulated([0.0, 0.4, 1.0], [[0.0, 0.0], [0.5, -0.3], [0.2, 0.1]], "cubic"), False),
+    ],
+)
+def test_every_reference_traces_where_it_can_and_cvodes_matches_radau(ref, traced):
+    kw = dict(output_dt=0.01, rtol=1e-9, atol=1e-11)
+    q0 = ref.derivatives(0.0)[0]
+    cv = simulate_robot(_Pendulum(), _PD(), ref, 1.0, q0=q0, solver=Cvodes(), **kw)
+    ra = simulate_robot(_Pendulum(), _PD(), ref, 1.0, q0=q0, solver=ScipyImplicit(), **kw)
+    assert cv.stats["symbolic"]["reference"] == ("traced" if traced else "callback")
+    assert cv.stats["success"] and ra.stats["success"]
+    np.testing.assert_array_equal(cv.t, ra.t)
+    assert np.max(np.abs(cv.q - ra.q)) < 1e-6
+    np.testing.assert_allclose(cv.ref, ra.ref, rtol=0, atol=1e-12)

@@ -7,7 +7,8 @@ symbolically (exact Jacobians), the default where the loop traces; :class:`Scipy
 ``Radau`` (Radau IIA, order 5) or ``BDF`` on the Python right-hand side with a finite-difference
 Jacobian reused across restarts, the general fallback and the tight-tolerance reference. Both are
 driven piece by piece between ZOH updates, reference kinks and friction events; the friction model is
-exact and hybrid (:mod:`.loop`). Kang, Horowitz & Leitmann, "Robust Deterministic Control for Robotic
+exact and hybrid (:mod:`.loop`). References are those of :mod:`servosynth.verification.references`
+with one value per joint. Kang, Horowitz & Leitmann, "Robust Deterministic Control for Robotic
 Manipulators with Uncertainties" (the SCARA, parasitic dynamics, mu*) and Nikolic & Milivojevic,
 "Application of Pseudo-Derivative Feedback in Industrial Robots Controllers" (DC-motor joints,
 saturation, gravity) are the two users this is built for.
@@ -21,27 +22,7 @@ a strategy), :mod:`.scipy_backend`, :mod:`.cvodes_backend` and :mod:`.cvodes_loo
 from servosynth.verification.robot.cvodes_backend import Cvodes
 from servosynth.verification.robot.driver import simulate_robot
 from servosynth.verification.robot.realisation import siso_state_space
-from servosynth.verification.robot.references import (
-    Reference,
-    point_to_point_reference,
-    sequence_reference,
-    sinusoid_reference,
-    step_reference,
-    tabulated_reference,
-)
 from servosynth.verification.robot.scipy_backend import ScipyImplicit
 from servosynth.verification.robot.solution import RobotSolution
 
-__all__ = [
-    "Cvodes",
-    "Reference",
-    "RobotSolution",
-    "ScipyImplicit",
-    "point_to_point_reference",
-    "sequence_reference",
-    "simulate_robot",
-    "sinusoid_reference",
-    "siso_state_space",
-    "step_reference",
-    "tabulated_reference",
-]
+__all__ = ["Cvodes", "RobotSolution", "ScipyImplicit", "simulate_robot", "siso_state_space"]

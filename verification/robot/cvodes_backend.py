@@ -82,7 +82,6 @@ class CvodesIntegration:
             cl = self.loops[id(r)] = CasadiLoop(
                 self.loop,
                 r,
-                self.loop.ref,
                 self.strategy,
                 self.rtol,
                 self.atol,

@@ -123,32 +123,37 @@ def _robot_function(robot, n: int, y0):
     return _callback("robot", fun, [n, n], [(n, n), (n, 1)]), "callback"
 
 
-def _reference_function(reference, n: int, t0: float):
+def _reference_function(loop, t0: float):
     """``(t, c) -> (q_d, qd_d, qdd_d)``: the reference's symbolic piece with its constants ``c`` as
     parameters, checked against the numbers, or a numeric callback of ``t`` (no constants); the
     function, the constants of the piece at ``t`` and which it is."""
-    sym, const = getattr(reference, "symbolic", None), getattr(reference, "constants", None)
-    if sym is not None and const is not None:
+    reference, n = loop.ref, loop.n
+    if getattr(reference, "traceable", False):
+        const = reference.constants
         nref = int(np.size(const(t0)))
         rf = _trace(
-            "reference", lambda t, c: tuple(sym(t[0], c)), [1, nref], [lambda v: _sx_vector(v, n)] * 3, []
+            "reference",
+            lambda t, c: tuple(reference.symbolic(t[0], c)),
+            [1, nref],
+            [lambda v: _sx_vector(v, n)] * 3,
+            [],
         )
         for tt in (t0, t0 + 0.37 * (1 + abs(t0))):  # the traced piece against the numbers
             if rf is not None and not all(
-                _close(np.array(a), b) for a, b in zip(rf([tt], const(tt)), reference(tt), strict=True)
+                _close(np.array(a), b) for a, b in zip(rf([tt], const(tt)), loop.desired(tt), strict=True)
             ):
                 rf = None
         if rf is not None:
             return rf, const, "traced"
-    rf = _callback("reference", lambda t, c: reference(float(t[0])), [1, 0], [(n, 1)] * 3)
+    rf = _callback("reference", lambda t, c: loop.desired(float(t[0])), [1, 0], [(n, 1)] * 3)
     return rf, (lambda t: np.zeros(0)), "callback"
 
 
-def _controller_function(loop, reference, y0, t0: float):
+def _controller_function(loop, y0, t0: float):
     """``(t, xc, q_meas, qd_meas, q_d, qd_d, qdd_d) -> (u, dxc)`` of a continuous controller, traced or
     a numeric callback; and which it is."""
     n, nc, ctrl = loop.n, loop.nc, loop.ctrl
-    ref0 = reference(t0)
+    ref0 = loop.desired(t0)
     xc0 = y0[loop.sc]
     qm0, qdm0 = loop.measure(y0)
 
@@ -184,8 +189,6 @@ class CasadiLoop:
         The numeric loop (blocks, limits, friction mode, held command).
     robot : object
         The robot of this loop (one per payload of a schedule).
-    reference : Reference
-        Desired joint motion.
     opts : Cvodes
         The strategy (tolerance factor, step limit).
     rtol, atol : float
@@ -200,23 +203,22 @@ class CasadiLoop:
         A time to probe the traces at, s.
     """
 
-    def __init__(self, loop, robot, reference, opts, rtol, atol, bounds, need_ref: bool, y0, t0):
+    def __init__(self, loop, robot, opts, rtol, atol, bounds, need_ref: bool, y0, t0):
         import casadi as ca
 
         n, N = loop.n, loop.N
         self.loop, self.n, self.N, self.opts = loop, n, N, opts
         self.rtol, self.atol = rtol, atol
         self.need_ref = need_ref
-        self.reference = reference
         parts = {"robot": _robot_function(robot, n, y0)}
         rb = parts["robot"][0]
         self.const = lambda t: np.zeros(0)
         if need_ref:
-            rf, self.const, how = _reference_function(reference, n, t0)
+            rf, self.const, how = _reference_function(loop, t0)
             parts["reference"] = (rf, how)
         nref = int(np.size(self.const(t0))) if need_ref else 0
         if not loop.sampled:
-            parts["controller"] = _controller_function(loop, reference, y0, t0)
+            parts["controller"] = _controller_function(loop, y0, t0)
         if loop.dist is not None:
             parts["disturbance"] = _disturbance_function(loop.dist, n, t0)
         self.notes = {k: how for k, (_, how) in parts.items()}
@@ -310,7 +312,7 @@ class CasadiLoop:
         P[4 * n], P[4 * n + 1] = t, 1.0  # s = 0: t = t_a
         out = [np.array(o) for o in self.signals_fn.map(Y.shape[1])(np.zeros((1, Y.shape[1])), Y, P)]
         if not self.need_ref:
-            r = [self.reference(float(tt)) for tt in t]
+            r = [self.loop.desired(float(tt)) for tt in t]
             out += [
                 np.array([x[0] for x in r]).T.reshape(n, -1),
                 np.array([x[1] for x in r]).T.reshape(n, -1),

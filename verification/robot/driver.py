@@ -60,8 +60,11 @@ def simulate_robot(
         Sampled (has ``T``, s): ``initial_state()``, ``step(state, q_meas, qd_meas, ref_k) -> (u,
         next_state)``; the sample at ``kT`` is applied from ``kT + computational_delay`` with ZOH
         (zero command before the first application).
-    reference : callable
-        ``t -> (q_d, qd_d, qdd_d)``; a :class:`Reference` also tells its breakpoints.
+    reference : Reference
+        Desired joint motion (:mod:`servosynth.verification.references`) with one value per joint (or
+        a scalar reference on a one-joint robot): ``derivatives(t) -> (q_d, qd_d, qdd_d)`` in rad,
+        rad/s, rad/s². The simulator restarts at its ``breakpoints``; :class:`Cvodes` traces it when
+        it is ``traceable``.
     t_final : float
         End time, s.
     actuator, position_sensor, velocity_sensor : list, optional
@@ -73,7 +76,7 @@ def simulate_robot(
     computational_delay : float
         Sampled controllers only, in ``[0, T)``, s.
     q0, qd0 : (n,) arrays
-        Initial joint state (default: ``reference(0)[0]`` and zeros).
+        Initial joint state (default: ``reference(0)`` and zeros).
     rtol, atol : float
         Solver tolerances (``atol`` on every state; parasitic states are scaled to O(their input)).
         :class:`Cvodes` passes them times its ``tolerance_factor``: at equal nominal tolerances CVODES's
@@ -116,6 +119,9 @@ def simulate_robot(
     if solver is not None and not callable(getattr(solver, "init", None)):
         raise TypeError("solver must be an integration strategy: Cvodes() or ScipyImplicit(...)")
     n = int(robot.n_joints)
+    shape = getattr(reference, "shape", None)
+    if shape is not None and tuple(shape) != (n,) and not (tuple(shape) == () and n == 1):
+        raise ValueError(f"a reference of shape {tuple(shape)} on {n} joints: give one value per joint")
     schedule = sorted(((float(ts), r) for ts, r in robot_schedule), key=lambda x: x[0])
     for _, r in schedule:
         if int(r.n_joints) != n:

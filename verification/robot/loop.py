@@ -156,8 +156,10 @@ class ClosedLoop:
         self.t_cap = np.inf
 
     def desired(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(q_d, qd_d, qdd_d)`` at ``t``, each of shape ``(n,)``."""
-        return self.ref(t)
+        """``(q_d, qd_d, qdd_d)`` at ``t``, each of shape ``(n,)`` (a scalar reference on one joint too)."""
+        n = self.n
+        r, rd, rdd = self.ref.derivatives(t)
+        return np.reshape(r, n), np.reshape(rd, n), np.reshape(rdd, n)
 
     def ref_at(self, t: float):
         """:meth:`desired` within the current piece: a piece ending at a reference breakpoint sees the
