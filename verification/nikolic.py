@@ -85,17 +85,35 @@ def pdf_servos(robot, K_I, K_D1, K_D2, q0, K_theta=1.0, gravity_feedforward=Fals
 
 
 @dataclass(frozen=True)
-class StepMetrics:
-    """Per joint: overshoot (fraction of the step), 2 % settling time (s), peak |M| / M_max."""
+class CoupledStepMetrics:
+    """Step figures of every joint of the coupled robot, with its torque peaks.
+
+    Unlike :class:`servosynth.verification.checks.StepMetrics` (one response, band exit interpolated),
+    these are arrays over the joints and the settling time is the first output time after the last
+    sample outside the band.
+
+    Attributes
+    ----------
+    overshoot : ndarray
+        Fraction of the step per joint.
+    settling_time : ndarray
+        2 % settling time per joint, s (inf if still outside the band at the end).
+    peak_torque_ratio : ndarray
+        Peak |M| / M_max of the command's stall torque.
+    peak_motor_torque_ratio : ndarray
+        Peak electromagnetic torque ``τ/N - b N q̇`` over M_max.
+    saturated : ndarray
+        bool, the command reached the limit.
+    """
 
     overshoot: np.ndarray
     settling_time: np.ndarray
     peak_torque_ratio: np.ndarray
-    peak_motor_torque_ratio: np.ndarray  # electromagnetic torque τ/N - b N q̇ over M_max
-    saturated: np.ndarray  # command reached the limit
+    peak_motor_torque_ratio: np.ndarray
+    saturated: np.ndarray
 
 
-def step_metrics(sol: RobotSolution, robot: NikolicRobot, q0, q1) -> StepMetrics:
+def coupled_step_metrics(sol: RobotSolution, robot: NikolicRobot, q0, q1) -> CoupledStepMetrics:
     """Overshoot, 2 % settling time and peak torque of every joint for a step ``q0 -> q1``."""
     q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
     d = q1 - q0
@@ -115,17 +133,17 @@ def step_metrics(sol: RobotSolution, robot: NikolicRobot, q0, q1) -> StepMetrics
     M_cmd = sol.tau / robot.params.N  # stall torque of the command (equals K_i i at rest)
     em = robot.motor_torque(sol.tau, sol.qd)
     peak = np.abs(M_cmd).max(axis=0) / Mmax
-    return StepMetrics(over, ts, peak, np.abs(em).max(axis=0) / Mmax, peak >= 1.0 - 1e-9)
+    return CoupledStepMetrics(over, ts, peak, np.abs(em).max(axis=0) / Mmax, peak >= 1.0 - 1e-9)
 
 
 def simulate_step(
     robot: NikolicRobot, servos: JointServos, q0, q1, t_final: float, saturate: bool = True, **kw
-) -> tuple[RobotSolution, StepMetrics]:
+) -> tuple[RobotSolution, CoupledStepMetrics]:
     """Step all joints from ``q0`` to ``q1`` (rad) at t = 0 on the coupled robot."""
     lim = robot.torque_limit() if saturate else None
     q0, q1 = np.asarray(q0, float), np.asarray(q1, float)
     sol = simulate_robot(robot, servos, Step(q1 - q0, 0.0, q0), t_final, torque_limit=lim, q0=q0, **kw)
-    return sol, step_metrics(sol, robot, q0, q1)
+    return sol, coupled_step_metrics(sol, robot, q0, q1)
 
 
 def simulate_sinusoid(
@@ -190,7 +208,7 @@ def largest_K_I_coupled(
     return lo, ("overshoot" if not ok[0] else "saturation"), it + 1, time.perf_counter() - t0
 
 
-def _metrics_dict(m: StepMetrics) -> dict:
+def _metrics_dict(m: CoupledStepMetrics) -> dict:
     return {
         "overshoot": m.overshoot.tolist(),
         "settling_time_s": m.settling_time.tolist(),

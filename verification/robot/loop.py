@@ -3,7 +3,7 @@
 Coulomb friction is an exact hybrid model, not a smoothing: every joint is either *sliding* (friction
 ``level * sign`` with the sign fixed for the mode, so the right-hand side is smooth) or *stuck*
 (``qd_j = qdd_j = 0`` exactly, friction torque equal to whatever holds it). Mode switches are terminal
-events (:class:`FrictionEvent`) after which the integration restarts in the new mode:
+events (:class:`ModeEvent`) after which the integration restarts in the new mode:
 
 * a sliding joint whose velocity crosses zero is checked for sticking;
 * a stuck joint breaks away when the holding torque, computed from the constrained dynamics
@@ -30,7 +30,7 @@ __all__ = [
     "SLIDE_POS",
     "STUCK",
     "ClosedLoop",
-    "FrictionEvent",
+    "ModeEvent",
     "coulomb_levels",
     "velocity_mode",
 ]
@@ -66,7 +66,7 @@ def _solve_spd(M, r):
 
 
 @dataclass(frozen=True)
-class FrictionEvent:
+class ModeEvent:
     """A terminal event of the current friction mode; the integration stops where ``self(t, y)`` crosses
     zero in ``direction``.
 
@@ -314,7 +314,7 @@ class ClosedLoop:
                 return mode
         return None
 
-    def events(self) -> list[FrictionEvent]:
+    def events(self) -> list[ModeEvent]:
         """Terminal events of the current mode: breakaway (both directions) of every stuck joint, zero
         velocity of every sliding joint with friction."""
         evs = []
@@ -322,7 +322,7 @@ class ClosedLoop:
             if not self.has_friction[j]:
                 continue
             if self.mode[j] == STUCK:
-                evs += [FrictionEvent(self, "breakaway", j, s) for s in (1, -1)]
+                evs += [ModeEvent(self, "breakaway", j, s) for s in (1, -1)]
             else:
-                evs.append(FrictionEvent(self, "zero_velocity", j, int(self.mode[j])))
+                evs.append(ModeEvent(self, "zero_velocity", j, int(self.mode[j])))
         return evs
