@@ -49,6 +49,11 @@ def _copy(v):
     return v.copy() if isinstance(v, np.ndarray) else v
 
 
+def _is_scalar(t) -> bool:
+    # a float first: the robot simulator asks at one time per call, many times per step
+    return isinstance(t, float | int) or np.ndim(t) == 0
+
+
 def _poly7(tau):
     """The rest-to-rest 7th-order polynomial s(tau) on [0, 1] and its first two derivatives: zero
     velocity, acceleration and jerk at both ends (arithmetic only: floats, arrays or CasADi symbols)."""
@@ -132,21 +137,21 @@ class Step(Reference):
     def __post_init__(self):
         _set(self, amplitude=_field(self.amplitude), offset=_field(self.offset), t0=float(self.t0))
         shape, (a, c) = _arrays(self.amplitude, self.offset)
-        _set(self, _shape=shape, _before=c, _after=c + a)
+        _set(self, _shape=shape, _before=c, _after=c + a, _zero=np.zeros(shape) if shape else 0.0)
 
     @property
     def breakpoints(self) -> tuple[float, ...]:
         return (self.t0,)
 
     def __call__(self, t):
-        if np.ndim(t) == 0:
+        if _is_scalar(t):
             return _copy(self._after if t >= self.t0 else self._before)
         return np.where(self._grid(t) >= self.t0, self._after, self._before)
 
     def derivatives(self, t):
         v = self(t)
-        if np.ndim(v) == 0:
-            return v, 0.0, 0.0
+        if _is_scalar(t):
+            return v, _copy(self._zero), _copy(self._zero)
         return v, np.zeros_like(v), np.zeros_like(v)
 
     def affine(self, t: float):
@@ -247,6 +252,8 @@ class Sinusoid(Reference):
         return self._out(t, self._c + self._a * np.sin(self._w * self._grid(t) + self._p))
 
     def derivatives(self, t):
+        if _is_scalar(t) and self._shape:
+            return self._terms(float(t))
         r = self._terms(self._grid(t))
         return tuple(self._out(t, v) for v in r)
 
@@ -307,7 +314,7 @@ class Waypoints(Reference):
 
     def derivatives(self, t):
         e, wp, z = self._edges, self._wp, self._zero
-        if np.ndim(t) == 0:
+        if _is_scalar(t):
             if t <= e[0]:
                 return _copy(wp[0]), _copy(z), _copy(z)
             if t >= e[-1]:
@@ -448,7 +455,7 @@ class Tabulated(Reference):
 
     def derivatives(self, t):
         T, R = self._T, self._R
-        if self.interpolation == "cubic" and np.ndim(t) == 0:
+        if self.interpolation == "cubic" and _is_scalar(t):
             if t < T[0] or t >= T[-1]:
                 z = np.zeros(self._shape)
                 v = (R[0] if t < T[0] else R[-1]).copy()

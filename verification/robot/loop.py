@@ -134,6 +134,7 @@ class ClosedLoop:
         self.ctrl = controller
         self.ref = reference
         self.n = n = int(robot.n_joints)
+        self._ref_has_shape = tuple(getattr(reference, "shape", ())) == (n,)
         self.act, self.psen, self.vsen = act, psen, vsen
         self.sampled = hasattr(controller, "T")
         self.nc = 0 if self.sampled else int(getattr(controller, "n_states", 0))
@@ -157,6 +158,8 @@ class ClosedLoop:
 
     def desired(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(q_d, qd_d, qdd_d)`` at ``t``, each of shape ``(n,)`` (a scalar reference on one joint too)."""
+        if self._ref_has_shape:
+            return self.ref.derivatives(t)
         n = self.n
         r, rd, rdd = self.ref.derivatives(t)
         return np.reshape(r, n), np.reshape(rd, n), np.reshape(rdd, n)
