@@ -96,9 +96,10 @@ def simulate_robot(
         (rad), ``max|qd| = qd_bound`` (rad/s) or, if given, ``max|q_d - q| = error_bound`` (rad),
         located by event root-finding; solver failure also counts as divergence.
     solver : Cvodes or ScipyImplicit, optional
-        Integration strategy. Default: :class:`Cvodes` when the whole loop traces symbolically (robot,
-        controller, reference, disturbance; ``stats["symbolic"]``), else ``ScipyImplicit("Radau")``
-        (``stats["solver_choice"]`` says why).
+        Integration strategy (any object with the ``init`` of
+        :class:`~servosynth.verification.robot.strategy.Strategy`). Default: :class:`Cvodes` when
+        the whole loop traces symbolically (robot, controller, reference, disturbance;
+        ``stats["symbolic"]``), else ``ScipyImplicit("Radau")`` (``stats["solver_choice"]`` says why).
     method : {"Radau", "BDF"}, optional
         Shorthand for ``solver=ScipyImplicit(method)``. Radau restarts better (BDF drops to order 1 at
         every restart).

@@ -128,13 +128,26 @@ def _ss_to_zpk(A, B, C, D):
 def siso_state_space(block, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """Continuous SISO block as ``(A, B, C, D)`` with ``B`` of shape ``(n, 1)``, ``C`` ``(1, n)``.
 
-    ``block`` may be ``None`` (unit gain, no states), ``(A, B, C, D)``, ``(num, den)`` polynomial
-    coefficients (highest power first), ``(zeros, poles, gain)``, or a python-control ``StateSpace``
-    or ``TransferFunction``. Every block is re-realised from its poles and zeros as a cascade of
-    first/second-order sections with states scaled to O(input): companion forms of stiff high-order
-    blocks are ill-conditioned and make Radau crawl. Only the input/output behaviour is kept (the
-    simulator starts these states in steady state). ``scale`` multiplies every time constant:
-    ``G(s) -> G(scale * s)``, i.e. ``A/scale, B/scale``.
+    Every block is re-realised from its poles and zeros as a cascade of first/second-order sections
+    with states scaled to O(input): companion forms of stiff high-order blocks are ill-conditioned and
+    make Radau crawl. Only the input/output behaviour is kept (the simulator starts these states in
+    steady state).
+
+    Parameters
+    ----------
+    block : None, tuple or python-control system
+        ``None`` (unit gain, no states), ``(A, B, C, D)``, ``(num, den)`` polynomial coefficients
+        (highest power first), ``(zeros, poles, gain)``, or a python-control ``StateSpace`` or
+        ``TransferFunction``; continuous-time and asymptotically stable.
+    scale : float
+        Multiplies every time constant: ``G(s) -> G(scale * s)``, i.e. ``A/scale, B/scale``.
+
+    Returns
+    -------
+    A, B, C : ndarray
+        The realisation.
+    D : float
+        Its feed-through.
     """
     if scale <= 0:
         raise ValueError("parasitic_scale must be > 0")
