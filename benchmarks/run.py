@@ -121,12 +121,12 @@ def bench_synthesis():
 
 
 def kim_robust_problem():
-    """examples/kim_robust.yaml as a :class:`RobustDelayedOutputProblem` (without the app layer)."""
+    """examples/kim_robust.yaml as a :class:`PlantSetProblem` (without the app layer)."""
     import yaml
 
     from servosynth.plants import KimParameters, kim_flexible_joint
     from servosynth.synthesis.delayed_output import DelayedOutputStructure
-    from servosynth.synthesis.robust import Requirements, RobustDelayedOutputProblem, plant_set_from_dict
+    from servosynth.synthesis.plant_set_design import PlantSetProblem, Requirements, plant_set_from_dict
 
     d = yaml.safe_load((ROOT / "examples" / "kim_robust.yaml").read_text())
     m, r = d["method"], d["requirements"]
@@ -143,9 +143,7 @@ def kim_robust_problem():
         limit_cycle_cut=m["limit_cycle_element"],
     )
     st = DelayedOutputStructure(d["sample_time"], m["h"], m["n_delays"], m["integrators"])
-    return RobustDelayedOutputProblem(
-        ps, st, np.diag(m["Q"]), m["R"], m["initial_condition"], req, m["objective"]
-    )
+    return PlantSetProblem(ps, st, np.diag(m["Q"]), m["R"], m["initial_condition"], req, m["objective"])
 
 
 def bench_robust():
@@ -155,7 +153,7 @@ def bench_robust():
 
     from servosynth.synthesis.delayed_output import DelayedOutputController
     from servosynth.synthesis.describing_function import predict_limit_cycles
-    from servosynth.synthesis.robust import step_figures
+    from servosynth.synthesis.plant_set_design import step_figures
 
     prob = kim_robust_problem()
     r, T = prob.requirements, prob.structure.T

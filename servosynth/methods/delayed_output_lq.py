@@ -69,7 +69,7 @@ class PlantSetSpec(StrictModel):
         return self
 
     def section(self) -> dict:
-        """The mapping :func:`servosynth.synthesis.robust.plant_set_from_dict` reads."""
+        """The mapping :func:`servosynth.synthesis.plant_set_design.plant_set_from_dict` reads."""
         if self.variants is not None:
             vs = [{k: v for k, v in var.model_dump().items() if v is not None} for var in self.variants]
             return {"variants": vs, "include_nominal": self.include_nominal}
@@ -284,8 +284,9 @@ def designs_for_requirements(spec) -> bool:
 
 
 def plant_set(spec):
-    """The spec's :class:`~servosynth.synthesis.robust.PlantSet` (the nominal plant alone without one)."""
-    from servosynth.synthesis.robust import PlantSet, plant_set_from_dict
+    """The spec's :class:`~servosynth.synthesis.plant_set_design.PlantSet` (the nominal plant alone
+    without one)."""
+    from servosynth.synthesis.plant_set_design import PlantSet, plant_set_from_dict
 
     plant = spec.plant.build()
     if spec.method.plant_set is None:
@@ -305,8 +306,8 @@ def plant_set(spec):
 
 def robust_problem(spec):
     """The requirement-constrained problem of a spec over its plant set."""
-    from servosynth.synthesis.robust import Requirements as DesignRequirements
-    from servosynth.synthesis.robust import RobustDelayedOutputProblem
+    from servosynth.synthesis.plant_set_design import PlantSetProblem
+    from servosynth.synthesis.plant_set_design import Requirements as DesignRequirements
 
     m, r = spec.method, spec.requirements
     prob, why = problem(spec)
@@ -322,7 +323,7 @@ def robust_problem(spec):
         min_phase_margin_deg=r.min_phase_margin_deg if on else None,
     )
     try:
-        rp = RobustDelayedOutputProblem(
+        rp = PlantSetProblem(
             plant_set(spec), prob.structure, prob.Q, m.R, m.initial_condition, req, m.objective
         )
     except ValueError as exc:
@@ -591,7 +592,7 @@ class DelayedOutputLQ(Method):
 
     def _synth_robust(self, spec, t0) -> DesignResult:
         """The requirement-constrained design over the plant set (the nominal plant alone without one)."""
-        from servosynth.synthesis.robust import ACTIVE_TOL
+        from servosynth.synthesis.plant_set_design import ACTIVE_TOL
 
         m = spec.method
         rp, why = robust_problem(spec)
@@ -778,7 +779,7 @@ class DelayedOutputLQ(Method):
         members = []
         if len(plants) > 1:
             from servosynth.synthesis.delayed_output_lq import DelayedOutputProblem
-            from servosynth.synthesis.robust import RequirementCheck
+            from servosynth.synthesis.plant_set_design import RequirementCheck
 
             reports = []
             for label, par, p in zip(plants.labels, plants.parameters, plants.plants, strict=True):

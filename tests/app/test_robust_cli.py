@@ -1,9 +1,9 @@
 """Robust, requirement- and limit-cycle-aware synthesis through the command line.
 
-The synthesis layer is held in test_robust.py; here the spec fields (method.plant_set,
-max_limit_cycle_amplitude, limit_cycle_element, objective, pareto), the JSON contract (plant_set,
-verdict, binding, pareto) and the exit codes, on the bundled examples/kim_robust.yaml and on a user's
-linear plant.
+The synthesis layer is held in tests/synthesis/test_plant_set_design.py; here the spec fields
+(method.plant_set, max_limit_cycle_amplitude, limit_cycle_element, objective, pareto), the JSON contract
+(plant_set, verdict, binding, pareto) and the exit codes, on the bundled examples/kim_robust.yaml and on a
+user's linear plant.
 """
 
 from __future__ import annotations

@@ -13,13 +13,13 @@ from servosynth.plants import KimParameters, LinearPlant, kim_flexible_joint
 from servosynth.synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
 from servosynth.synthesis.delayed_output_lq import DelayedOutputProblem
 from servosynth.synthesis.describing_function import predict_limit_cycles
-from servosynth.synthesis.robust import (
+from servosynth.synthesis.plant_set_design import (
+    PlantSetProblem,
     Requirements,
-    RobustDelayedOutputProblem,
-    StepResponse,
     plant_set_from_dict,
     step_figures,
 )
+from servosynth.synthesis.plant_set_design.blocks import StepResponse
 from servosynth.verification.checks import detect_limit_cycle, step_metrics
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -31,7 +31,7 @@ def _structure(d):
     return DelayedOutputStructure(d["sample_time"], m["h"], m["n_delays"], m["integrators"])
 
 
-def kim_problem(**req_changes) -> RobustDelayedOutputProblem:
+def kim_problem(**req_changes) -> PlantSetProblem:
     """examples/kim_robust.yaml as a problem, built without the app layer."""
     m, r = ROBUST["method"], ROBUST["requirements"]
     ps = plant_set_from_dict(
@@ -47,7 +47,7 @@ def kim_problem(**req_changes) -> RobustDelayedOutputProblem:
         limit_cycle_cut=m["limit_cycle_element"],
     )
     req = replace(req, **req_changes)
-    return RobustDelayedOutputProblem(
+    return PlantSetProblem(
         ps, _structure(ROBUST), np.diag(m["Q"]), m["R"], m["initial_condition"], req, m["objective"]
     )
 
@@ -127,9 +127,7 @@ def test_conflicting_requirements_are_reported_as_a_search_result_with_the_bindi
     ps = plant_set_from_dict({"variants": []}, base=base)
     # settled within two samples and no overshoot: beyond a 2-delay output feedback
     req = Requirements(overshoot=0.01, settling_time=2 * d["sample_time"], max_spectral_radius=0.96)
-    res = RobustDelayedOutputProblem(ps, _structure(d), np.diag(m["Q"]), m["R"], "relaxed", req).solve(
-        n_starts=1
-    )
+    res = PlantSetProblem(ps, _structure(d), np.diag(m["Q"]), m["R"], "relaxed", req).solve(n_starts=1)
     assert not res.success and not res.feasible and res.compromise
     assert res.verdict.startswith("found no gains meeting every requirement")
     assert "not a proof" in res.verdict
@@ -156,7 +154,7 @@ def test_linear_plant_set_of_inertia_variants():
     req = Requirements(
         overshoot=d["requirements"]["overshoot"], settling_time=d["requirements"]["settling_time"]
     )
-    prob = RobustDelayedOutputProblem(ps, _structure(d), np.diag(m["Q"]), m["R"], "relaxed", req, "worst")
+    prob = PlantSetProblem(ps, _structure(d), np.diag(m["Q"]), m["R"], "relaxed", req, "worst")
     res = prob.solve(n_starts=1)
     assert res.success, res.verdict
     for rep in res.plants:
@@ -168,9 +166,9 @@ def test_linear_plant_set_of_inertia_variants():
     )
     y = prob.members[0].loop.step_response(single.controller.gains, 2000)
     assert step_figures(y, d["sample_time"], 0.02)[1] > d["requirements"]["settling_time"]
-    mean = RobustDelayedOutputProblem(
-        ps, _structure(d), np.diag(m["Q"]), m["R"], "relaxed", req, "mean"
-    ).solve(n_starts=1)
+    mean = PlantSetProblem(ps, _structure(d), np.diag(m["Q"]), m["R"], "relaxed", req, "mean").solve(
+        n_starts=1
+    )
     assert mean.success and mean.objective_value <= np.mean([r.cost for r in res.plants]) * (1 + 1e-9)
 
 
@@ -240,7 +238,7 @@ def test_margins_at_the_plant_input_are_met_through_the_sensitivity_peak_they_im
     base = LinearPlant(np.array(p["A"]), np.array(p["B"]), np.array(p["C"]))
     req = Requirements(overshoot=0.1, settling_time=0.5, min_gain_margin_db=10.0, min_phase_margin_deg=50.0)
     assert req.sensitivity_bound() == pytest.approx(1 / (2 * np.sin(np.radians(25))))  # PM is the tighter
-    prob = RobustDelayedOutputProblem(
+    prob = PlantSetProblem(
         plant_set_from_dict({"variants": []}, base=base),
         _structure(d),
         np.diag(m["Q"]),
