@@ -126,7 +126,7 @@ def kim_robust_problem():
 
     from servosynth.plants import KimParameters, kim_flexible_joint
     from servosynth.synthesis.delayed_output import DelayedOutputStructure
-    from servosynth.synthesis.plant_set_design import PlantSetProblem, Requirements, plant_set_from_dict
+    from servosynth.synthesis.plant_set_design import DesignConstraints, PlantSetProblem, plant_set_from_dict
 
     d = yaml.safe_load((ROOT / "examples" / "kim_robust.yaml").read_text())
     m, r = d["method"], d["requirements"]
@@ -136,7 +136,7 @@ def kim_robust_problem():
         build=kim_flexible_joint,
         parameters=KimParameters().as_dict(),
     )
-    req = Requirements(
+    req = DesignConstraints(
         overshoot=r["overshoot"],
         settling_time=r["settling_time"],
         max_limit_cycle_amplitude=m["max_limit_cycle_amplitude"],
@@ -156,7 +156,7 @@ def bench_robust():
     from servosynth.synthesis.plant_set_design import step_figures
 
     prob = kim_robust_problem()
-    r, T = prob.requirements, prob.structure.T
+    r, T = prob.constraints, prob.structure.T
     K0 = prob.members[prob.plant_set.nominal].solve(n_starts=1).controller.gains  # common start
     t0 = time.perf_counter()
     res = prob.solve(n_starts=1, initial_gains=K0)

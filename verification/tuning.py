@@ -249,7 +249,7 @@ def readjust_gains(
         ``structure.gain_names`` for all.
     max_spectral_radius : float, optional
         Stability margin; default ``exp(-4T/Ts)`` (the slowest mode decays to 2 % within the
-        settling time), as :func:`servosynth.synthesis.delayed_output_lq.default_max_spectral_radius`.
+        settling time), as :func:`servosynth.synthesis.spectral_radius.default_max_spectral_radius`.
     overshoot_max, settling_time_max, settling_band : float
         Step requirements on the linear closed loop (fraction, s, fraction).
     n_restarts : int
@@ -263,7 +263,7 @@ def readjust_gains(
     -------
     TuningResult
     """
-    from servosynth.synthesis.delayed_output_lq import default_max_spectral_radius
+    from servosynth.synthesis.spectral_radius import default_max_spectral_radius
 
     t_start = time.perf_counter()
     plant = as_plant(plant)

@@ -24,7 +24,8 @@ from servosynth.plants.linear import LinearPlant
 from servosynth.results import DesignResult, Outcome, Requirement, VerificationResult, failed_requirements
 from servosynth.spec_base import StrictModel, VectorOrMatrix, as_array, as_matrix, check_psd, key_path
 from servosynth.synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
-from servosynth.synthesis.delayed_output_lq import DelayedOutputProblem, default_max_spectral_radius
+from servosynth.synthesis.lq_problem import DelayedOutputProblem
+from servosynth.synthesis.spectral_radius import default_max_spectral_radius
 
 MAX_LOOP_ORDER = 60
 """Largest closed-loop order (plant + integrators + delay line) of a spec: the cost is an N²×N² solve."""
@@ -268,12 +269,6 @@ _DESIGN_REQUIREMENTS = (
     "min_gain_margin_db",
     "min_phase_margin_deg",
 )
-# robust plant reports name margin checks by the quantity; the spec names them by the requirement
-_SPEC_NAME = {
-    "sensitivity_peak": "max_sensitivity",
-    "gain_margin_db": "min_gain_margin_db",
-    "phase_margin_deg": "min_phase_margin_deg",
-}
 
 
 def designs_for_requirements(spec) -> bool:
@@ -306,13 +301,12 @@ def plant_set(spec):
 
 def robust_problem(spec):
     """The requirement-constrained problem of a spec over its plant set."""
-    from servosynth.synthesis.plant_set_design import PlantSetProblem
-    from servosynth.synthesis.plant_set_design import Requirements as DesignRequirements
+    from servosynth.synthesis.plant_set_design import DesignConstraints, PlantSetProblem
 
     m, r = spec.method, spec.requirements
     prob, why = problem(spec)
     on = m.requirements_as_constraints
-    req = DesignRequirements(
+    req = DesignConstraints(
         overshoot=r.overshoot if on else None,
         settling_time=r.settling_time if on else None,
         max_spectral_radius=prob.max_spectral_radius,
@@ -368,7 +362,7 @@ class _Report:
     requirements: dict
 
 
-def worst_requirements(reports, spec_names=_SPEC_NAME) -> dict:
+def worst_requirements(reports) -> dict:
     """Each requirement at its worst plant of a plant set (passed only when it holds at every plant)."""
     out = {}
     names = dict.fromkeys(k for rep in reports for k in rep.requirements)
@@ -377,7 +371,7 @@ def worst_requirements(reports, spec_names=_SPEC_NAME) -> dict:
         lower = checks[0][1].kind == "min"
         label, worst = (min if lower else max)(checks, key=lambda lc: lc[1].value)
         where = f"worst of {len(checks)} plants: {label}" if len(checks) > 1 else "linear sampled loop"
-        out[spec_names.get(k, k)] = Requirement(
+        out[k] = Requirement(
             float(worst.value),
             float(worst.limit),
             all(c.passed for _, c in checks),
@@ -778,7 +772,7 @@ class DelayedOutputLQ(Method):
         requirements = self._nonlinear_requirements(spec, c, x, prob.loop.spectral_radius(c.gains))
         members = []
         if len(plants) > 1:
-            from servosynth.synthesis.delayed_output_lq import DelayedOutputProblem
+            from servosynth.synthesis.lq_problem import DelayedOutputProblem
             from servosynth.synthesis.plant_set_design import RequirementCheck
 
             reports = []
@@ -802,7 +796,7 @@ class DelayedOutputLQ(Method):
                 )
                 checks = {k: RequirementCheck(q.value, q.limit, q.passed) for k, q in reqs.items()}
                 reports.append(_Report(label, checks))
-            requirements = worst_requirements(reports, {})
+            requirements = worst_requirements(reports)
         step, ramp = x["step"], x["ramp"]
         agreement = _prediction_agreement(predicted, lc, v.t_final, v.tail_fraction)
         return VerificationResult(

@@ -29,7 +29,7 @@ problem and its solve), :mod:`.results` and :mod:`.diagnosis` (what the solve re
 """
 
 from servosynth.synthesis.plant_set_design.blocks import BACK_OFF
-from servosynth.synthesis.plant_set_design.constraints import Requirements
+from servosynth.synthesis.plant_set_design.constraints import DesignConstraints
 from servosynth.synthesis.plant_set_design.diagnosis import ACTIVE_TOL
 from servosynth.synthesis.plant_set_design.figures import input_loop_margins, step_figures
 from servosynth.synthesis.plant_set_design.plant_set import PlantSet, plant_set_from_dict
@@ -47,6 +47,7 @@ __all__ = [
     "ACTIVE_TOL",
     "BACK_OFF",
     "Binding",
+    "DesignConstraints",
     "ParetoFront",
     "ParetoPoint",
     "PlantReport",
@@ -54,7 +55,7 @@ __all__ = [
     "PlantSetProblem",
     "PlantSetResult",
     "RequirementCheck",
-    "Requirements",
+    "DesignConstraints",
     "input_loop_margins",
     "plant_set_from_dict",
     "step_figures",

@@ -23,7 +23,7 @@ BACK_OFF = 1e-6
 point (IPOPT's feasibility tolerance is about 1e-8) meets the limit itself when it is checked."""
 
 
-class StepResponse:
+class StepSamples:
     """Samples ``y_1 .. y_n`` of the unit-step response of ``Acl(K)`` and their exact derivatives.
 
     ``z_{k+1} = Acl z_k + Br`` from ``z_0 = 0``, ``y_k = C z_k``. By doubling,
@@ -91,11 +91,11 @@ class StepResponse:
 
 
 class StepRowsBlock:
-    """Rows ``rows`` of a :class:`StepResponse` with bounds, as a soft constraint block."""
+    """Rows ``rows`` of a :class:`StepSamples` with bounds, as a soft constraint block."""
 
     soft = True
 
-    def __init__(self, response: StepResponse, rows, lower, upper, name, slack_scale):
+    def __init__(self, response: StepSamples, rows, lower, upper, name, slack_scale):
         self.response, self.rows = response, np.asarray(rows, int)
         self.size = self.rows.size
         self.lower = np.broadcast_to(np.asarray(lower, float), (self.size,)).copy()

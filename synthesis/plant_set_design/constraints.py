@@ -5,12 +5,17 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from servosynth.synthesis.delayed_output_lq import default_max_spectral_radius
+from servosynth.synthesis.spectral_radius import default_max_spectral_radius
 
 
 @dataclass(frozen=True)
-class Requirements:
-    """Design requirements, each optional (``None``: not asked).
+class DesignConstraints:
+    """The limits the design NLP imposes at every plant of the set, each optional (``None``: none).
+
+    A design reports its checks and binding constraints under the names the requirements have in
+    a spec: ``overshoot``, ``settling_time``, ``max_sensitivity``, ``min_gain_margin_db``,
+    ``min_phase_margin_deg``, and ``spectral_radius`` and ``predicted_limit_cycle_amplitude`` for the
+    bounds ``max_spectral_radius`` and ``max_limit_cycle_amplitude``.
 
     Attributes
     ----------
@@ -50,17 +55,27 @@ class Requirements:
     min_gain_margin_db: float | None = None
     min_phase_margin_deg: float | None = None
 
-    def sensitivity_bound(self) -> float | None:
-        """The tightest ``Ms`` bound asked for directly or implied by the margins (None: none)."""
-        b = []
+    def _sensitivity_bounds(self) -> dict[str, float]:
+        """The ``Ms`` bound of each requirement that implies one, by the requirement's name."""
+        b = {}
         if self.max_sensitivity is not None:
-            b.append(float(self.max_sensitivity))
+            b["max_sensitivity"] = float(self.max_sensitivity)
         if self.min_gain_margin_db is not None:
             gm = 10 ** (self.min_gain_margin_db / 20)
-            b.append(gm / (gm - 1) if gm > 1 else math.inf)
+            b["min_gain_margin_db"] = gm / (gm - 1) if gm > 1 else math.inf
         if self.min_phase_margin_deg is not None:
-            b.append(1 / (2 * math.sin(math.radians(self.min_phase_margin_deg) / 2)))
-        return min(b) if b else None
+            b["min_phase_margin_deg"] = 1 / (2 * math.sin(math.radians(self.min_phase_margin_deg) / 2))
+        return b
+
+    def sensitivity_bound(self) -> float | None:
+        """The tightest ``Ms`` bound asked for directly or implied by the margins (None: none)."""
+        b = self._sensitivity_bounds()
+        return min(b.values()) if b else None
+
+    def sensitivity_requirement(self) -> str | None:
+        """The name of the requirement whose ``Ms`` bound is the tightest (None: none asked)."""
+        b = self._sensitivity_bounds()
+        return min(b, key=b.get) if b else None
 
     def spectral_radius_bound(self, T: float) -> tuple[float, str]:
         if self.max_spectral_radius is not None:

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from servosynth.synthesis.delayed_output_lq import DiscBlock
 from servosynth.synthesis.nlp import GainNLP, IpoptRun
 from servosynth.synthesis.plant_set_design.blocks import LimitCycleBlock, StepRowsBlock
 from servosynth.synthesis.plant_set_design.results import Binding
+from servosynth.synthesis.spectral_radius import DiscBlock
 
 ACTIVE_TOL = 1e-4
 """Relative distance from its limit within which a constraint is at its bound (active): far above

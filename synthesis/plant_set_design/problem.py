@@ -11,18 +11,18 @@ from typing import Literal
 import numpy as np
 
 from servosynth.synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
-from servosynth.synthesis.delayed_output_lq import DelayedOutputProblem, DiscBlock, InitialCondition
 from servosynth.synthesis.describing_function import friction_element, predict_limit_cycles
+from servosynth.synthesis.lq_problem import DelayedOutputProblem, InitialCondition
 from servosynth.synthesis.lyapunov import CostBlock
 from servosynth.synthesis.nlp import GainNLP, IpoptDriver
 from servosynth.synthesis.plant_set_design.blocks import (
     BACK_OFF,
     LimitCycleBlock,
     SensitivityBlock,
-    StepResponse,
     StepRowsBlock,
+    StepSamples,
 )
-from servosynth.synthesis.plant_set_design.constraints import Requirements
+from servosynth.synthesis.plant_set_design.constraints import DesignConstraints
 from servosynth.synthesis.plant_set_design.diagnosis import binding, kkt_norms, verdict
 from servosynth.synthesis.plant_set_design.figures import input_loop_margins, step_figures
 from servosynth.synthesis.plant_set_design.plant_set import PlantSet
@@ -33,20 +33,22 @@ from servosynth.synthesis.plant_set_design.results import (
     PlantSetResult,
     RequirementCheck,
 )
+from servosynth.synthesis.spectral_radius import DiscBlock
 from servosynth.synthesis.starts import stabilizing_starts
 
 
 @dataclass(frozen=True)
 class PlantSetProblem:
-    """Delayed-output gains for a set of plants under requirements, as data; :meth:`solve` it.
+    """Delayed-output gains for a set of plants under design constraints, as data; :meth:`solve` it.
 
     Parameters
     ----------
     plant_set : PlantSet
     structure : DelayedOutputStructure
     Q, R, initial_condition
-        The cost (8) of every plant, as :class:`~servosynth.synthesis.delayed_output_lq.DelayedOutputProblem`.
-    requirements : Requirements
+        The cost (8) of every plant, as :class:`~servosynth.synthesis.lq_problem.DelayedOutputProblem`.
+    constraints : DesignConstraints
+        The limits imposed at every plant.
     objective : {"worst", "mean"}
         Worst (epigraph) or mean cost over the set.
     """
@@ -56,13 +58,13 @@ class PlantSetProblem:
     Q: np.ndarray
     R: float = 1.0
     initial_condition: InitialCondition = "relaxed"
-    requirements: Requirements = Requirements()
+    constraints: DesignConstraints = DesignConstraints()
     objective: Literal["worst", "mean"] = "worst"
 
     def __post_init__(self):
         if self.objective not in ("worst", "mean"):
             raise ValueError(f"objective must be 'worst' or 'mean', got {self.objective!r}")
-        r = self.requirements
+        r = self.constraints
         for name in ("overshoot", "settling_time", "max_limit_cycle_amplitude"):
             v = getattr(r, name)
             if v is not None and not v > 0:
@@ -80,7 +82,7 @@ class PlantSetProblem:
     def cuts(self, plant) -> tuple[str, ...]:
         """The friction elements whose predicted limit cycle is bounded: ``limit_cycle_cut``, else
         every element of ``plant`` (none where the plant lacks the named one)."""
-        cut = self.requirements.limit_cycle_cut
+        cut = self.constraints.limit_cycle_cut
         if cut is None:
             return tuple(fe.name for fe in plant.friction)
         try:
@@ -90,7 +92,7 @@ class PlantSetProblem:
 
     @property
     def rmax(self) -> float:
-        return self.requirements.spectral_radius_bound(self.structure.T)[0]
+        return self.constraints.spectral_radius_bound(self.structure.T)[0]
 
     @cached_property
     def members(self) -> tuple[DelayedOutputProblem, ...]:
@@ -101,15 +103,15 @@ class PlantSetProblem:
         )
 
     @cached_property
-    def _responses(self) -> tuple[StepResponse, ...]:
-        n = int(math.ceil(self.requirements.horizon_s() / self.structure.T))
-        return tuple(StepResponse(m.loop, n) for m in self.members)
+    def _responses(self) -> tuple[StepSamples, ...]:
+        n = int(math.ceil(self.constraints.horizon_s() / self.structure.T))
+        return tuple(StepSamples(m.loop, n) for m in self.members)
 
     # -- evaluation ----------------------------------------------------------------------------
     def evaluate(self, K) -> tuple[PlantReport, ...]:
         """Every plant's cost, spectral radius, requirement checks and predicted limit cycle at ``K``."""
         K = np.asarray(K, float)
-        r, T = self.requirements, self.structure.T
+        r, T = self.constraints, self.structure.T
         rmax = self.rmax
         n_long = int(math.ceil(max(30.0, r.horizon_s()) / T)) + 1
         reports = []
@@ -143,17 +145,17 @@ class PlantSetProblem:
             margins = input_loop_margins(m.loop, K, T) if rho < 1.0 else {}
             ms = margins.get("sensitivity_peak", math.inf)
             if r.max_sensitivity is not None:
-                checks["sensitivity_peak"] = RequirementCheck(
+                checks["max_sensitivity"] = RequirementCheck(
                     ms, r.max_sensitivity, bool(ms <= r.max_sensitivity)
                 )
             if r.min_gain_margin_db is not None:  # a lower limit: checked as -GM <= -limit
                 gm = margins.get("gain_margin_db", -math.inf)
-                checks["gain_margin_db"] = RequirementCheck(
+                checks["min_gain_margin_db"] = RequirementCheck(
                     gm, r.min_gain_margin_db, bool(gm >= r.min_gain_margin_db), "min"
                 )
             if r.min_phase_margin_deg is not None:
                 pm = margins.get("phase_margin_deg", -math.inf)
-                checks["phase_margin_deg"] = RequirementCheck(
+                checks["min_phase_margin_deg"] = RequirementCheck(
                     pm, r.min_phase_margin_deg, bool(pm >= r.min_phase_margin_deg), "min"
                 )
             reports.append(PlantReport(lab, dict(par), m.cost(K), rho, checks, lc, margins))
@@ -161,7 +163,7 @@ class PlantSetProblem:
 
     # -- the NLP -------------------------------------------------------------------------------
     def _constraint_blocks(self, *, limit_cycle: bool = True) -> list:
-        r, T = self.requirements, self.structure.T
+        r, T = self.constraints, self.structure.T
         blocks = []
         q = min(4, self.members[0].loop.A0.shape[0] - 2)
         for lab, m, resp in zip(self.plant_set.labels, self.members, self._responses, strict=True):
@@ -184,10 +186,9 @@ class PlantSetProblem:
                 for cut in self.cuts(m.plant):  # one row per element: each smooth, the worst binds
                     blk = LimitCycleBlock(m.plant, self.structure, r.max_limit_cycle_amplitude, cut)
                     blocks.append(_tag(blk, "predicted_limit_cycle_amplitude", lab))
-            if r.sensitivity_bound() is not None:
-                blocks.append(
-                    _tag(SensitivityBlock(m.loop, T, r.sensitivity_bound()), "sensitivity_peak", lab)
-                )
+            if r.sensitivity_bound() is not None:  # named by the requirement that sets the bound
+                blk = SensitivityBlock(m.loop, T, r.sensitivity_bound())
+                blocks.append(_tag(blk, r.sensitivity_requirement(), lab))
         return blocks
 
     def _starts(self, n_starts, seed, initial_gains) -> list[np.ndarray]:
@@ -265,14 +266,14 @@ class PlantSetProblem:
         n_starts : int
             Starts: ``initial_gains``, the nominal single-plant optimum, perturbations of it.
         max_limit_cycle_amplitude : float, optional
-            Overrides ``requirements.max_limit_cycle_amplitude`` (the Pareto sweep's bound).
+            Overrides ``constraints.max_limit_cycle_amplitude`` (the Pareto sweep's bound).
         """
         t0 = time.perf_counter()
         prob = self
         if max_limit_cycle_amplitude is not None:
             prob = replace(
                 self,
-                requirements=replace(self.requirements, max_limit_cycle_amplitude=max_limit_cycle_amplitude),
+                constraints=replace(self.constraints, max_limit_cycle_amplitude=max_limit_cycle_amplitude),
             )
             prob.__dict__["members"] = self.members  # same plants: share the loops and caches
             prob.__dict__["_responses"] = self._responses
@@ -388,7 +389,7 @@ class PlantSetProblem:
         """Gains minimising the worst predicted ``M1`` over the set subject to the other requirements
         (the far end of the Pareto front)."""
         t0 = time.perf_counter()
-        r = self.requirements
+        r = self.constraints
         start = [np.asarray(initial_gains, float)] if initial_gains is not None else self._starts(1, 0, None)
         ref = max(r.max_limit_cycle_amplitude or 0.0, 1e-3)
         m1 = [
@@ -421,7 +422,7 @@ class PlantSetProblem:
         cycle, or the search finds no smaller one, the front is that one point and ``note`` says why.
         """
         t0 = time.perf_counter()
-        free = replace(self, requirements=replace(self.requirements, max_limit_cycle_amplitude=None))
+        free = replace(self, constraints=replace(self.constraints, max_limit_cycle_amplitude=None))
         free.__dict__["members"] = self.members
         free.__dict__["_responses"] = self._responses
         a = free.solve(initial_gains=initial_gains, n_starts=n_starts, max_iter=max_iter, tol=tol)

@@ -35,8 +35,10 @@ class PlantReport:
     spectral_radius : float
         Of the sampled closed loop (plant, integrators, delay line).
     requirements : dict of str to RequirementCheck
-        ``spectral_radius``, ``overshoot`` (fraction), ``settling_time`` (s, linear sampled loop,
-        interpolated band exit), ``predicted_limit_cycle_amplitude`` (output units), as asked.
+        By the requirement's name (:class:`~.constraints.DesignConstraints`): ``spectral_radius``,
+        ``overshoot`` (fraction), ``settling_time`` (s, linear sampled loop, interpolated band exit),
+        ``predicted_limit_cycle_amplitude`` (output units), ``max_sensitivity``,
+        ``min_gain_margin_db`` (dB) and ``min_phase_margin_deg`` (deg), as asked.
     predicted_limit_cycle : dict or None
         ``{omega (rad/s), M1 (output units)}`` of the largest stable predicted limit cycle (None if
         none or the plant has no friction element ``cut``).

@@ -98,7 +98,7 @@ def test_kim_model_and_eq5():
 
 
 def test_kim_cost_and_linear_loop_of_eq11():
-    from servosynth.synthesis.delayed_output_lq import DelayedOutputProblem
+    from servosynth.synthesis.lq_problem import DelayedOutputProblem
     from servosynth.verification.tuning import evaluate_gains
 
     p, m = kim_flexible_joint(), KIM_EX["method"]

@@ -9,7 +9,7 @@ from scipy.linalg import solve_discrete_lyapunov
 
 from servosynth.plants import kim_flexible_joint
 from servosynth.synthesis.delayed_output import DelayedOutputStructure
-from servosynth.synthesis.delayed_output_lq import DelayedOutputProblem
+from servosynth.synthesis.lq_problem import DelayedOutputProblem
 from servosynth.synthesis.lyapunov import QuadraticCost, SteinSolver
 
 EXAMPLE = yaml.safe_load((Path(__file__).parents[2] / "examples" / "kim_flexible_joint.yaml").read_text())

@@ -11,15 +11,15 @@ import yaml
 
 from servosynth.plants import KimParameters, LinearPlant, kim_flexible_joint
 from servosynth.synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
-from servosynth.synthesis.delayed_output_lq import DelayedOutputProblem
 from servosynth.synthesis.describing_function import predict_limit_cycles
+from servosynth.synthesis.lq_problem import DelayedOutputProblem
 from servosynth.synthesis.plant_set_design import (
+    DesignConstraints,
     PlantSetProblem,
-    Requirements,
     plant_set_from_dict,
     step_figures,
 )
-from servosynth.synthesis.plant_set_design.blocks import StepResponse
+from servosynth.synthesis.plant_set_design.blocks import StepSamples
 from servosynth.verification.checks import detect_limit_cycle, step_metrics
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -40,7 +40,7 @@ def kim_problem(**req_changes) -> PlantSetProblem:
         build=kim_flexible_joint,
         parameters=KimParameters().as_dict(),
     )
-    req = Requirements(
+    req = DesignConstraints(
         overshoot=r["overshoot"],
         settling_time=r["settling_time"],
         max_limit_cycle_amplitude=m["max_limit_cycle_amplitude"],
@@ -126,7 +126,7 @@ def test_conflicting_requirements_are_reported_as_a_search_result_with_the_bindi
     base = LinearPlant(np.array(p["A"]), np.array(p["B"]), np.array(p["C"]))
     ps = plant_set_from_dict({"variants": []}, base=base)
     # settled within two samples and no overshoot: beyond a 2-delay output feedback
-    req = Requirements(overshoot=0.01, settling_time=2 * d["sample_time"], max_spectral_radius=0.96)
+    req = DesignConstraints(overshoot=0.01, settling_time=2 * d["sample_time"], max_spectral_radius=0.96)
     res = PlantSetProblem(ps, _structure(d), np.diag(m["Q"]), m["R"], "relaxed", req).solve(n_starts=1)
     assert not res.success and not res.feasible and res.compromise
     assert res.verdict.startswith("found no gains meeting every requirement")
@@ -151,7 +151,7 @@ def test_linear_plant_set_of_inertia_variants():
 
     ps = plant_set_from_dict({"variants": [variant(0.7), variant(1.3)]}, base=base)
     assert ps.labels == ("nominal", "J x 0.7", "J x 1.3")
-    req = Requirements(
+    req = DesignConstraints(
         overshoot=d["requirements"]["overshoot"], settling_time=d["requirements"]["settling_time"]
     )
     prob = PlantSetProblem(ps, _structure(d), np.diag(m["Q"]), m["R"], "relaxed", req, "worst")
@@ -184,7 +184,7 @@ def test_step_response_derivatives_equal_casadi_ad():
         ca.DM(loop.C).T, step.mapaccum("acc", n)(ca.MX.zeros(loop.A0.shape[0]), ca.repmat(K, 1, n))
     ).T
     lam = np.random.default_rng(1).normal(size=n)
-    sr = StepResponse(loop, n)
+    sr = StepSamples(loop, n)
     assert np.allclose(sr.value(K0), loop.step_response(K0, n + 1)[1:], atol=1e-13)
     assert np.allclose(
         sr.jacobian(K0), np.asarray(ca.Function("j", [K], [ca.jacobian(y, K)])(K0)), atol=1e-12
@@ -236,7 +236,9 @@ def test_margins_at_the_plant_input_are_met_through_the_sensitivity_peak_they_im
     d = yaml.safe_load((EXAMPLES / "dc_motor_servo.yaml").read_text())
     p, m = d["plant"], d["method"]
     base = LinearPlant(np.array(p["A"]), np.array(p["B"]), np.array(p["C"]))
-    req = Requirements(overshoot=0.1, settling_time=0.5, min_gain_margin_db=10.0, min_phase_margin_deg=50.0)
+    req = DesignConstraints(
+        overshoot=0.1, settling_time=0.5, min_gain_margin_db=10.0, min_phase_margin_deg=50.0
+    )
     assert req.sensitivity_bound() == pytest.approx(1 / (2 * np.sin(np.radians(25))))  # PM is the tighter
     prob = PlantSetProblem(
         plant_set_from_dict({"variants": []}, base=base),
@@ -251,4 +253,4 @@ def test_margins_at_the_plant_input_are_met_through_the_sensitivity_peak_they_im
     mg = res.plants[0].margins
     assert mg["gain_margin_db"] >= 10.0 and mg["phase_margin_deg"] >= 50.0
     assert mg["sensitivity_peak"] <= req.sensitivity_bound() * (1 + 1e-3)  # grid rows vs exact peak
-    assert res.plants[0].requirements["phase_margin_deg"].kind == "min"
+    assert res.plants[0].requirements["min_phase_margin_deg"].kind == "min"

@@ -9,12 +9,8 @@ from scipy.optimize import minimize
 
 from servosynth.plants import LinearPlant, kim_flexible_joint
 from servosynth.synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure, augment
-from servosynth.synthesis.delayed_output_lq import (
-    DelayedOutputProblem,
-    default_max_spectral_radius,
-    disc_constraints,
-    rest_state,
-)
+from servosynth.synthesis.lq_problem import DelayedOutputProblem, relaxed_state
+from servosynth.synthesis.spectral_radius import default_max_spectral_radius, disc_constraints
 
 EXAMPLE = yaml.safe_load((Path(__file__).parents[2] / "examples" / "kim_flexible_joint.yaml").read_text())
 PAPER_GAINS = EXAMPLE["paper"]["gains"]
@@ -63,7 +59,7 @@ def test_lyapunov_cost_equals_the_sum_of_eq8(ic):
 
 def test_relaxed_initial_condition_relaxes_the_spring():
     plant = kim_flexible_joint()
-    x = rest_state(plant, 1.0)
+    x = relaxed_state(plant, 1.0)
     assert x[0] == pytest.approx(1.0)
     assert x[2] == pytest.approx(1.0 / 4.8)  # x3 = x1/Kp: motor angle consistent with the load
     assert np.allclose(plant.A @ x, 0.0, atol=1e-12)
