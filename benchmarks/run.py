@@ -126,15 +126,17 @@ def kim_robust_problem():
 
     from servosynth.plants import KimParameters, kim_flexible_joint
     from servosynth.synthesis.delayed_output import DelayedOutputStructure
-    from servosynth.synthesis.plant_set_design import DesignConstraints, PlantSetProblem, plant_set_from_dict
+    from servosynth.synthesis.plant_set_design import DesignConstraints, PlantSet, PlantSetProblem
 
     d = yaml.safe_load((ROOT / "examples" / "kim_robust.yaml").read_text())
     m, r = d["method"], d["requirements"]
-    ps = plant_set_from_dict(
-        m["plant_set"],
-        base=kim_flexible_joint(),
-        build=kim_flexible_joint,
-        parameters=KimParameters().as_dict(),
+    section = m["plant_set"]
+    ps = PlantSet.over_parameter(
+        kim_flexible_joint,
+        section["parameter"],
+        KimParameters().as_dict(),
+        scale=tuple(section["scale"]),
+        n=section["n"],
     )
     req = DesignConstraints(
         overshoot=r["overshoot"],

@@ -69,19 +69,6 @@ class PlantSetSpec(StrictModel):
                 raise ValueError("with parameter, give exactly one of scale, range, values")
         return self
 
-    def section(self) -> dict:
-        """The mapping :func:`servosynth.synthesis.plant_set_design.plant_set_from_dict` reads."""
-        if self.variants is not None:
-            vs = [{k: v for k, v in var.model_dump().items() if v is not None} for var in self.variants]
-            return {"variants": vs, "include_nominal": self.include_nominal}
-        out = {"parameter": self.parameter}
-        for k in ("scale", "range", "values"):
-            if getattr(self, k) is not None:
-                out[k] = list(getattr(self, k))
-        if self.values is None:
-            out["n"] = self.n
-        return out
-
 
 class DelayedOutputLQSpec(StrictModel):
     """Delayed-output feedback with discrete error integrators, gains minimising eq (8)."""
@@ -281,19 +268,24 @@ def designs_for_requirements(spec) -> bool:
 def plant_set(spec):
     """The spec's :class:`~servosynth.synthesis.plant_set_design.PlantSet` (the nominal plant alone
     without one)."""
-    from servosynth.synthesis.plant_set_design import PlantSet, plant_set_from_dict
+    from servosynth.synthesis.plant_set_design import PlantSet
 
     plant = spec.plant.build()
-    if spec.method.plant_set is None:
-        return PlantSet((plant,), ("nominal",), ({},), 0)
+    ps = spec.method.plant_set
+    if ps is None:
+        return PlantSet.single(plant)
     params = {p.name: p.value for p in spec.plant.parameters()}
 
     def build(**values):
         return spec.plant.with_parameters(**values).build()
 
     try:
-        return plant_set_from_dict(
-            spec.method.plant_set.section(), base=plant, build=build, parameters=params
+        if ps.variants is not None:
+            changes = [v.model_dump(include={"A", "B", "C"}, exclude_none=True) for v in ps.variants]
+            labels = [v.label for v in ps.variants]
+            return PlantSet.from_variants(plant, changes, labels=labels, include_base=ps.include_nominal)
+        return PlantSet.over_parameter(
+            build, ps.parameter, params, values=ps.values, scale=ps.scale, bounds=ps.range, n=ps.n
         )
     except ValueError as exc:
         raise InputError("method.plant_set", str(exc)) from None

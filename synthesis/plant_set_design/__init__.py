@@ -32,7 +32,7 @@ from servosynth.synthesis.plant_set_design.blocks import BACK_OFF
 from servosynth.synthesis.plant_set_design.constraints import DesignConstraints
 from servosynth.synthesis.plant_set_design.diagnosis import ACTIVE_TOL
 from servosynth.synthesis.plant_set_design.figures import input_loop_margins, step_figures
-from servosynth.synthesis.plant_set_design.plant_set import PlantSet, plant_set_from_dict
+from servosynth.synthesis.plant_set_design.plant_set import PlantSet
 from servosynth.synthesis.plant_set_design.problem import PlantSetProblem
 from servosynth.synthesis.plant_set_design.results import (
     Binding,
@@ -57,6 +57,5 @@ __all__ = [
     "RequirementCheck",
     "DesignConstraints",
     "input_loop_margins",
-    "plant_set_from_dict",
     "step_figures",
 ]

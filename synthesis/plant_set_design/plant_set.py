@@ -2,21 +2,35 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from servosynth.plants.linear import LinearPlant, as_plant
 
+VARIABLE_MATRICES = ("A", "B", "C")
+"""The matrices a variant of a linear plant may replace (friction and disturbance columns are kept)."""
+
 
 @dataclass(frozen=True)
 class PlantSet:
     """Plants a design must serve, with labels and the parameters that tell them apart.
 
-    Build with :meth:`from_range` (a physical parameter of a bundled plant, e.g. Kim's load
-    inertia ``J``), :meth:`from_values` or :meth:`from_variants` (A, B, C variants of a linear
+    Build with :meth:`single` (one plant), :meth:`over_parameter` (a physical parameter of a plant
+    family, e.g. Kim's load inertia ``J``) or :meth:`from_variants` (A, B, C variants of a linear
     plant). ``nominal`` indexes the plant the single-plant design and the simulations use.
+
+    Parameters
+    ----------
+    plants : tuple of LinearPlant
+        Of equal state, input and output sizes.
+    labels : tuple of str
+        Distinct, one per plant.
+    parameters : tuple of dict
+        What sets each plant apart (e.g. ``{"J": 0.15}``), one per plant.
+    nominal : int
+        Index of the nominal plant.
     """
 
     plants: tuple[LinearPlant, ...]
@@ -43,143 +57,126 @@ class PlantSet:
         return len(self.plants)
 
     @classmethod
-    def from_values(
-        cls,
-        build: Callable[..., LinearPlant],
-        name: str,
-        values: Sequence[float],
-        *,
-        nominal_value: float | None = None,
-        unit: str = "",
-        **fixed,
-    ) -> PlantSet:
-        """One plant ``build(**fixed, name=v)`` per value; the nominal is the value nearest
-        ``nominal_value`` (default the last)."""
-        values = [float(v) for v in values]
-        plants = tuple(build(**fixed, **{name: v}) for v in values)
-        u = f" {unit}" if unit else ""
-        if nominal_value:
-            labels = tuple(f"{name} = {v:.4g}{u} ({v / nominal_value:.3g} x nominal)" for v in values)
-        else:
-            labels = tuple(f"{name} = {v:.4g}{u}" for v in values)
-        nominal = (
-            len(values) - 1
-            if nominal_value is None
-            else int(np.argmin(np.abs(np.subtract(values, nominal_value))))
-        )
-        return cls(plants, labels, tuple({name: v} for v in values), nominal)
+    def single(cls, plant: LinearPlant, label: str = "nominal") -> PlantSet:
+        """The set of one plant, its own nominal."""
+        return cls((plant,), (label,), ({},), 0)
 
     @classmethod
-    def from_range(
+    def over_parameter(
         cls,
         build: Callable[..., LinearPlant],
         name: str,
-        low: float,
-        high: float,
-        n: int = 3,
+        parameters: Mapping[str, float],
         *,
-        nominal_value: float | None = None,
+        values: Sequence[float] | None = None,
+        scale: tuple[float, float] | None = None,
+        bounds: tuple[float, float] | None = None,
+        n: int = 3,
         unit: str = "",
-        **fixed,
     ) -> PlantSet:
-        """``n >= 2`` plants with ``name`` evenly spaced from ``low`` to ``high`` (both ends and the
-        interior)."""
-        if n < 2:
-            raise ValueError("a range needs n >= 2 samples (its two ends at least)")
-        return cls.from_values(
-            build, name, np.linspace(low, high, n), nominal_value=nominal_value, unit=unit, **fixed
-        )
+        """One plant ``build(name=v)`` per value ``v`` of a physical parameter of a plant family.
+
+        Give exactly one of ``values``, ``scale`` and ``bounds``. The nominal member is the value
+        nearest the parameter's nominal value; each label names the value and its multiple of the
+        nominal.
+
+        Parameters
+        ----------
+        build : callable
+            ``build(**{name: value})`` builds the plant with that value, the other parameters
+            nominal (e.g. :func:`servosynth.plants.kim_flexible_joint`).
+        name : str
+            The parameter, a key of ``parameters``.
+        parameters : mapping of str to float
+            The family's nominal parameter values.
+        values : sequence of float, optional
+            The parameter's values, in its unit; positive.
+        scale : (float, float), optional
+            Lowest and highest multiple of the nominal value; ``n`` values evenly spaced (both ends
+            and the interior).
+        bounds : (float, float), optional
+            Lowest and highest value in the parameter's unit; ``n`` values evenly spaced.
+        n : int
+            Values of a ``scale`` or ``bounds``, at least 2.
+        unit : str
+            The parameter's unit, for the labels.
+
+        Raises
+        ------
+        ValueError
+            ``name`` is not one of ``parameters``, not exactly one of ``values``, ``scale`` and
+            ``bounds`` is given, ``n < 2`` for a span, or a value is not positive.
+        """
+        if name not in parameters:
+            known = ", ".join(sorted(parameters)) or "none (a linear plant: use variants)"
+            raise ValueError(f"{name!r} is not a parameter of this plant (has: {known})")
+        nominal_value = float(parameters[name])
+        given = [k for k, v in (("values", values), ("scale", scale), ("bounds", bounds)) if v is not None]
+        if len(given) != 1:
+            raise ValueError(f"give exactly one of values, scale, bounds (got {', '.join(given) or 'none'})")
+        if values is not None:
+            vals = [float(v) for v in values]
+        else:
+            if n < 2:
+                raise ValueError("a span needs n >= 2 values (its two ends at least)")
+            lo, hi = (float(v) for v in (scale if scale is not None else bounds))
+            if scale is not None:
+                lo, hi = lo * nominal_value, hi * nominal_value
+            vals = [float(v) for v in np.linspace(lo, hi, int(n))]
+        if not vals or any(v <= 0 for v in vals):
+            raise ValueError(f"{name} values must be positive, got {vals}")
+        plants = tuple(build(**{name: v}) for v in vals)
+        u = f" {unit}" if unit else ""
+        if nominal_value:
+            labels = tuple(f"{name} = {v:.4g}{u} ({v / nominal_value:.3g} x nominal)" for v in vals)
+        else:
+            labels = tuple(f"{name} = {v:.4g}{u}" for v in vals)
+        nominal = int(np.argmin(np.abs(np.subtract(vals, nominal_value))))
+        return cls(plants, labels, tuple({name: v} for v in vals), nominal)
 
     @classmethod
     def from_variants(
         cls,
         base: LinearPlant,
-        variants: Sequence[dict],
+        variants: Sequence[Mapping[str, object]],
         *,
-        labels: Sequence[str] | None = None,
-        nominal: int = 0,
+        labels: Sequence[str | None] | None = None,
+        include_base: bool = True,
     ) -> PlantSet:
-        """Plants from ``base`` with ``A``, ``B`` and/or ``C`` replaced per variant (friction and
-        disturbance columns kept); a variant ``{}`` is ``base`` itself."""
-        plants, params = [], []
+        """Plants from ``base`` with ``A``, ``B`` and/or ``C`` replaced per variant.
+
+        Parameters
+        ----------
+        base : LinearPlant
+            The plant the variants change; its friction and disturbance columns are kept.
+        variants : sequence of mapping
+            Each maps some of ``"A"``, ``"B"``, ``"C"`` to the replacing array.
+        labels : sequence of str or None, optional
+            One per variant; None (or a None entry) labels it ``"variant i"``, counted from 1.
+        include_base : bool
+            ``base`` itself as the first member, labelled ``"nominal"`` (the nominal member);
+            otherwise the first variant is the nominal.
+
+        Raises
+        ------
+        ValueError
+            A variant names another matrix, or ``labels`` does not match ``variants``.
+        """
+        variants = list(variants)
+        if labels is not None and len(labels) != len(variants):
+            raise ValueError(f"{len(labels)} labels for {len(variants)} variants")
+        names = [
+            f"variant {i + 1}" if labels is None or labels[i] is None else str(labels[i])
+            for i in range(len(variants))
+        ]
         for i, v in enumerate(variants):
-            bad = set(v) - {"A", "B", "C"}
+            bad = set(v) - set(VARIABLE_MATRICES)
             if bad:
-                raise ValueError(f"variant {i}: only A, B, C can vary, got {sorted(bad)}")
-            plants.append(replace(base, **{k: np.asarray(val, float) for k, val in v.items()}))
-            params.append({"variant": i, "changed": sorted(v)})
-        labels = tuple(labels) if labels is not None else tuple(f"variant {i}" for i in range(len(plants)))
-        return cls(tuple(plants), labels, tuple(params), nominal)
-
-
-def plant_set_from_dict(
-    section: dict,
-    *,
-    base: LinearPlant,
-    build: Callable[..., LinearPlant] | None = None,
-    parameters: dict | None = None,
-) -> PlantSet:
-    """A :class:`PlantSet` from the ``method.plant_set`` section of a spec.
-
-    Two shapes::
-
-        plant_set:                 # a physical parameter of a bundled plant
-          parameter: J             # its name in the plant's parameters
-          scale: [0.5, 1.0]        # multiples of its nominal value (or range: [low, high] in its units,
-          n: 3                     #   or values: [...]); n samples: both ends and the interior
-
-        plant_set:                 # variants of a linear plant
-          variants:
-            - {label: "J -30 %", B: [0.0, 357.1]}   # A, B and/or C replaced, the rest kept
-            - {label: "J +30 %", A: [[0, 1], [0, -9.7]], B: [0.0, 192.3]}
-          include_nominal: true    # the plant itself as the first member (default true)
-
-    Parameters
-    ----------
-    section : dict
-        The section.
-    base : LinearPlant
-        The spec's plant (the nominal member).
-    build : callable, optional
-        ``build(**{parameter: value})`` for the parameter shape (e.g.
-        :func:`servosynth.plants.kim_flexible_joint`); overrides the other parameters as given.
-    parameters : dict, optional
-        The nominal parameter values (``scale`` multiplies these).
-    """
-    if "variants" in section:
-        extra = set(section) - {"variants", "include_nominal"}
-        if extra:
-            raise ValueError(f"plant_set: unknown keys {sorted(extra)} beside variants")
-        raw = list(section["variants"])
-        labels = [str(v.get("label", f"variant {i + 1}")) for i, v in enumerate(raw)]
-        variants = [{k: v[k] for k in ("A", "B", "C") if k in v} for v in raw]
-        for i, v in enumerate(raw):
-            bad = set(v) - {"label", "A", "B", "C"}
-            if bad:
-                raise ValueError(f"plant_set.variants[{i}]: unknown keys {sorted(bad)} (label, A, B, C)")
-        if section.get("include_nominal", True):
-            variants, labels = [{}, *variants], ["nominal", *labels]
-        return PlantSet.from_variants(base, variants, labels=labels, nominal=0)
-    if "parameter" not in section:
-        raise ValueError("plant_set needs either 'parameter' (with scale, range or values) or 'variants'")
-    name = section["parameter"]
-    if build is None or parameters is None or name not in parameters:
-        known = ", ".join(sorted(parameters or {})) or "none (a linear plant: use variants)"
-        raise ValueError(f"plant_set.parameter {name!r} is not a parameter of this plant (has: {known})")
-    nominal = float(parameters[name])
-    given = [k for k in ("scale", "range", "values") if k in section]
-    if len(given) != 1:
-        raise ValueError("plant_set: give exactly one of scale, range, values")
-    extra = set(section) - {"parameter", "n", given[0]}
-    if extra:
-        raise ValueError(f"plant_set: unknown keys {sorted(extra)}")
-    if given[0] == "values":
-        values = [float(v) for v in section["values"]]
-    else:
-        lo, hi = (float(v) for v in section[given[0]])
-        if given[0] == "scale":
-            lo, hi = lo * nominal, hi * nominal
-        values = list(np.linspace(lo, hi, int(section.get("n", 3))))
-    if any(v <= 0 for v in values) or len(values) < 1:
-        raise ValueError(f"plant_set: {name} values must be positive, got {values}")
-    return PlantSet.from_values(build, name, values, nominal_value=nominal)
+                raise ValueError(
+                    f"variants[{i}]: only {', '.join(VARIABLE_MATRICES)} can vary, got {sorted(bad)}"
+                )
+        if include_base:
+            variants, names = [{}, *variants], ["nominal", *names]
+        plants = tuple(replace(base, **{k: np.asarray(a, float) for k, a in v.items()}) for v in variants)
+        params = tuple({"variant": i, "changed": sorted(v)} for i, v in enumerate(variants))
+        return cls(plants, tuple(names), params, 0)

@@ -13,12 +13,7 @@ from servosynth.plants import KimParameters, LinearPlant, kim_flexible_joint
 from servosynth.synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
 from servosynth.synthesis.describing_function import predict_limit_cycles
 from servosynth.synthesis.lq_problem import DelayedOutputProblem
-from servosynth.synthesis.plant_set_design import (
-    DesignConstraints,
-    PlantSetProblem,
-    plant_set_from_dict,
-    step_figures,
-)
+from servosynth.synthesis.plant_set_design import DesignConstraints, PlantSet, PlantSetProblem, step_figures
 from servosynth.synthesis.plant_set_design.blocks import StepSamples
 from servosynth.verification.checks import detect_limit_cycle, step_metrics
 
@@ -34,11 +29,13 @@ def _structure(d):
 def kim_problem(**req_changes) -> PlantSetProblem:
     """examples/kim_robust.yaml as a problem, built without the app layer."""
     m, r = ROBUST["method"], ROBUST["requirements"]
-    ps = plant_set_from_dict(
-        m["plant_set"],
-        base=kim_flexible_joint(),
-        build=kim_flexible_joint,
-        parameters=KimParameters().as_dict(),
+    section = m["plant_set"]
+    ps = PlantSet.over_parameter(
+        kim_flexible_joint,
+        section["parameter"],
+        KimParameters().as_dict(),
+        scale=tuple(section["scale"]),
+        n=section["n"],
     )
     req = DesignConstraints(
         overshoot=r["overshoot"],
@@ -124,7 +121,7 @@ def test_conflicting_requirements_are_reported_as_a_search_result_with_the_bindi
     d = yaml.safe_load((EXAMPLES / "dc_motor_servo.yaml").read_text())
     p, m = d["plant"], d["method"]
     base = LinearPlant(np.array(p["A"]), np.array(p["B"]), np.array(p["C"]))
-    ps = plant_set_from_dict({"variants": []}, base=base)
+    ps = PlantSet.single(base)
     # settled within two samples and no overshoot: beyond a 2-delay output feedback
     req = DesignConstraints(overshoot=0.01, settling_time=2 * d["sample_time"], max_spectral_radius=0.96)
     res = PlantSetProblem(ps, _structure(d), np.diag(m["Q"]), m["R"], "relaxed", req).solve(n_starts=1)
@@ -144,12 +141,11 @@ def test_linear_plant_set_of_inertia_variants():
 
     def variant(s):  # J omega' = -(b + Kt Kb / R) omega + Kt / R u, J = s * 1e-4
         return {
-            "label": f"J x {s}",
             "A": [[0, 1], [0, -(1e-5 + 0.05**2 / 2) / (s * 1e-4)]],
             "B": [0, 0.05 / (2 * s * 1e-4)],
         }
 
-    ps = plant_set_from_dict({"variants": [variant(0.7), variant(1.3)]}, base=base)
+    ps = PlantSet.from_variants(base, [variant(0.7), variant(1.3)], labels=["J x 0.7", "J x 1.3"])
     assert ps.labels == ("nominal", "J x 0.7", "J x 1.3")
     req = DesignConstraints(
         overshoot=d["requirements"]["overshoot"], settling_time=d["requirements"]["settling_time"]
@@ -214,21 +210,35 @@ def test_pareto_front_trades_cost_for_limit_cycle():
     assert pts[-1].worst_M1 < ROBUST["method"]["max_limit_cycle_amplitude"] < pts[0].worst_M1
 
 
-def test_plant_set_section_errors_name_the_field():
-    base = kim_flexible_joint()
-    with pytest.raises(ValueError, match="plant_set.parameter 'Jx'"):
-        plant_set_from_dict(
-            {"parameter": "Jx", "scale": [0.5, 1]},
-            base=base,
-            build=kim_flexible_joint,
-            parameters=KimParameters().as_dict(),
-        )
-    with pytest.raises(ValueError, match="exactly one of scale, range, values"):
-        plant_set_from_dict(
-            {"parameter": "J"}, base=base, build=kim_flexible_joint, parameters=KimParameters().as_dict()
-        )
-    with pytest.raises(ValueError, match=r"variants\[0\]: unknown keys \['D'\]"):
-        plant_set_from_dict({"variants": [{"D": 1}]}, base=base)
+def test_plant_set_constructors_say_what_is_wrong():
+    base, params = kim_flexible_joint(), KimParameters().as_dict()
+    with pytest.raises(ValueError, match="'Jx' is not a parameter of this plant"):
+        PlantSet.over_parameter(kim_flexible_joint, "Jx", params, scale=(0.5, 1))
+    with pytest.raises(ValueError, match="exactly one of values, scale, bounds"):
+        PlantSet.over_parameter(kim_flexible_joint, "J", params)
+    with pytest.raises(ValueError, match="exactly one of values, scale, bounds"):
+        PlantSet.over_parameter(kim_flexible_joint, "J", params, values=[0.2], bounds=(0.1, 0.3))
+    with pytest.raises(ValueError, match="J values must be positive"):
+        PlantSet.over_parameter(kim_flexible_joint, "J", params, values=[0.2, -0.1])
+    with pytest.raises(ValueError, match="n >= 2"):
+        PlantSet.over_parameter(kim_flexible_joint, "J", params, bounds=(0.1, 0.3), n=1)
+    with pytest.raises(ValueError, match=r"variants\[0\]: only A, B, C can vary, got \['D'\]"):
+        PlantSet.from_variants(base, [{"D": 1}])
+    with pytest.raises(ValueError, match="2 labels for 1 variants"):
+        PlantSet.from_variants(base, [{"B": base.B}], labels=["a", "b"])
+
+
+def test_plant_set_over_values_and_bounds_names_the_nominal():
+    params = KimParameters().as_dict()
+    by_values = PlantSet.over_parameter(
+        kim_flexible_joint, "J", params, values=[0.2, 0.31, 0.4], unit="kg m2"
+    )
+    assert by_values.nominal == 1 and by_values.labels[1] == "J = 0.31 kg m2 (1.03 x nominal)"
+    by_bounds = PlantSet.over_parameter(kim_flexible_joint, "J", params, bounds=(0.15, 0.3), n=4)
+    assert [p["J"] for p in by_bounds.parameters] == pytest.approx([0.15, 0.2, 0.25, 0.3])
+    assert by_bounds.nominal == 3
+    variants = PlantSet.from_variants(kim_flexible_joint(), [{}, {}], labels=[None, "b"], include_base=False)
+    assert variants.labels == ("variant 1", "b") and variants.parameters[1] == {"variant": 1, "changed": []}
 
 
 @pytest.mark.slow
@@ -241,7 +251,7 @@ def test_margins_at_the_plant_input_are_met_through_the_sensitivity_peak_they_im
     )
     assert req.sensitivity_bound() == pytest.approx(1 / (2 * np.sin(np.radians(25))))  # PM is the tighter
     prob = PlantSetProblem(
-        plant_set_from_dict({"variants": []}, base=base),
+        PlantSet.single(base),
         _structure(d),
         np.diag(m["Q"]),
         m["R"],
