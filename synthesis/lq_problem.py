@@ -27,7 +27,7 @@ from servosynth.synthesis.delayed_output import (
     augment,
 )
 from servosynth.synthesis.lyapunov import CostBlock, QuadraticCost
-from servosynth.synthesis.nlp import GainNLP, IpoptDriver
+from servosynth.synthesis.nlp import GainNLP
 from servosynth.synthesis.spectral_radius import DiscBlock, disc_constraints
 from servosynth.synthesis.starts import stabilizing_starts
 
@@ -179,6 +179,8 @@ class DelayedOutputProblem:
         RuntimeError
             Every IPOPT start failed.
         """
+        from servosynth.synthesis.ipopt import IpoptDriver  # CasADi only where a solve happens
+
         t0 = time.perf_counter()
         loop = self.loop
         ok, bad = self.is_stabilizable()

@@ -19,7 +19,7 @@ from scipy.linalg import matrix_balance
 
 from servosynth.synthesis.delayed_output import AugmentedLoop
 from servosynth.synthesis.lyapunov import CostBlock, QuadraticCost
-from servosynth.synthesis.nlp import GainNLP, IpoptDriver
+from servosynth.synthesis.nlp import GainNLP
 
 
 class NoStabilizingGains(ValueError):
@@ -101,6 +101,8 @@ def reach_spectral_radius(
     NoStabilizingGains
         When the radius stops falling above the bound (with the best gains found).
     """
+    from servosynth.synthesis.ipopt import IpoptDriver  # CasADi only where a solve happens
+
     p = loop.S.shape[0]
     K = np.zeros(p) if K0 is None else np.asarray(K0, float).copy()
     target = bound - margin * (1.0 - bound)

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from servosynth.synthesis.nlp import GainNLP, IpoptRun
+from servosynth.synthesis.nlp import GainNLP
 from servosynth.synthesis.plant_set_design.blocks import LimitCycleBlock, StepRowsBlock
 from servosynth.synthesis.plant_set_design.results import Binding
+
+if TYPE_CHECKING:
+    from servosynth.synthesis.ipopt import IpoptRun
 from servosynth.synthesis.spectral_radius import DiscBlock
 
 ACTIVE_TOL = 1e-4

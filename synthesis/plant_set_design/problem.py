@@ -14,7 +14,7 @@ from servosynth.synthesis.delayed_output import DelayedOutputController, Delayed
 from servosynth.synthesis.describing_function import friction_element, predict_limit_cycles
 from servosynth.synthesis.lq_problem import DelayedOutputProblem, InitialCondition
 from servosynth.synthesis.lyapunov import CostBlock
-from servosynth.synthesis.nlp import GainNLP, IpoptDriver
+from servosynth.synthesis.nlp import GainNLP
 from servosynth.synthesis.plant_set_design.blocks import (
     BACK_OFF,
     LimitCycleBlock,
@@ -218,6 +218,8 @@ class PlantSetProblem:
         return starts
 
     def _run(self, costs, constraints, objective, starts, *, max_iter, tol, elastic=False):
+        from servosynth.synthesis.ipopt import IpoptDriver  # CasADi only where a solve happens
+
         nlp = GainNLP(
             self.structure.n_gains,
             costs,
