@@ -125,14 +125,14 @@ MUTANTS = [
     Mutant("pdf_K_I_ignores_saturation", "synthesis/pid_pdf.py",
            "lo, hi = (mid, hi) if ok_os and ok_sat else (lo, mid)",
            "lo, hi = (mid, hi) if ok_os else (lo, mid)", NIK, "the K_I bisection forgets the torque limit"),
-    # -- robust_deterministic.py
-    Mutant("gamma1_with_plus_beta", "synthesis/robust_deterministic.py",
+    # -- robust_deterministic/
+    Mutant("gamma1_with_plus_beta", "synthesis/robust_deterministic/design_procedure.py",
            "G1 = (gamma0 / (1.0 - ib.beta), np.inf)", "G1 = (gamma0 / (1.0 + ib.beta), np.inf)", KANG,
            "Γ1 = γ0/(1 + β) instead of γ0/(1 − β)"),
-    Mutant("riccati_weight", "synthesis/robust_deterministic.py",
+    Mutant("riccati_weight", "synthesis/robust_deterministic/loop.py",
            "np.eye(m) / (2.0 * gamma0)", "np.eye(m) / gamma0", KANG,
            "eq (3.7) with γ0 instead of 2γ0 on K B̄ B̄ᵀ K"),
-    Mutant("digital_delay_not_propagated", "synthesis/robust_deterministic.py",
+    Mutant("digital_delay_not_propagated", "synthesis/robust_deterministic/loop.py",
            "Ga = Phi1 @ Gd", "Ga = Gd", KANG,
            "the held command's effect over the delay is not propagated to the end of the sample"),
 ]
