@@ -10,11 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from servosynth.synthesis.delayed_output import AugmentedLoop, DelayedOutputController
-from servosynth.synthesis.describing_function import (
-    _sensitivity_at,
-    friction_element,
-    predict_limit_cycles,
-)
+from servosynth.synthesis.describing_function import friction_element, predict_limit_cycles
+from servosynth.synthesis.describing_function.limit_cycles import sensitivity_at
 from servosynth.synthesis.nlp import fd_row_hessians
 from servosynth.synthesis.plant_set_design.figures import input_loop_frequency_response
 
@@ -183,7 +180,7 @@ class LimitCycleBlock:
             else:
                 c = DelayedOutputController(self.structure, K)
                 F = friction_element(self.plant, self.cut).level
-                self._sens = _sensitivity_at(self.plant, c, pr.omega, pr.M, F, self.cut)[1]
+                self._sens = sensitivity_at(self.plant, c, pr.omega, pr.M, F, self.cut)[1]
                 self._grad = self._sens.dM1_dK / self.scale
         return self._grad.reshape(1, -1)
 
@@ -199,7 +196,7 @@ class LimitCycleBlock:
         c = DelayedOutputController(self.structure, k)
         F = friction_element(self.plant, self.cut).level
         w, M = pr.omega + s.domega_dK @ d, pr.M * np.exp(s.dlnM_dK @ d)
-        return (_sensitivity_at(self.plant, c, w, M, F, self.cut)[1].dM1_dK / self.scale).reshape(1, -1)
+        return (sensitivity_at(self.plant, c, w, M, F, self.cut)[1].dM1_dK / self.scale).reshape(1, -1)
 
     def row_hessians(self, K):
         K = np.asarray(K, float)

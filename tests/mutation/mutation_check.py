@@ -60,7 +60,7 @@ class Mutant:
 # fmt: off
 MUTANTS = [
     # -- tie-breaks, bounds and orderings
-    Mutant("coulomb_df_sign", "synthesis/describing_function.py",
+    Mutant("coulomb_df_sign", "synthesis/describing_function/elements.py",
            "    b = (sa + sb) ** 2 / np.pi", "    b = -(sa + sb) ** 2 / np.pi", DF,
            "sign flip of the stick-slip branch's quadrature part b of the Coulomb DF (eq 16)"),
     Mutant("delay_line_off_by_one", "synthesis/delayed_output.py",
@@ -80,10 +80,10 @@ MUTANTS = [
            "A0[n + m - 1, :n] = T * C", "A0[n + m - 1, :n] = C", KIM_DESIGN,
            "augmented design loop integrates the error without T"),
     # -- describing function
-    Mutant("coulomb_df_small_lambda_misprint", "synthesis/describing_function.py",
+    Mutant("coulomb_df_small_lambda_misprint", "synthesis/describing_function/elements.py",
            "a = 1.0 - 2.0 * lam**2", "a = 1.0 - lam**2", DF,
            "the paper's printed continuous-sliding branch a = 1 - λ² (papers' README: 1 - 2λ²)"),
-    Mutant("loeb_criterion_reversed", "synthesis/describing_function.py",
+    Mutant("loeb_criterion_reversed", "synthesis/describing_function/limit_cycles.py",
            "stable=bool(ds_dM.real < 0)", "stable=bool(ds_dM.real > 0)", DF,
            "Loeb's stability test of a predicted limit cycle reversed"),
     # -- simulate.py: stick-slip logic and the sample loop
@@ -213,7 +213,7 @@ APP = [
            "paper_type = SkipValidation[Union[papers + (type(None),)]] if papers else Any",
            "paper_type = Any", [C + "test_schema_names_every_method_plant_and_verification_field"],
            "the JSON Schema leaves the paper section untyped"),
-    Mutant("df_zero_level_not_guarded", "synthesis/describing_function.py",
+    Mutant("df_zero_level_not_guarded", "synthesis/describing_function/limit_cycles.py",
            "    if F <= 0.0:  # no Coulomb force", "    if F < 0.0:  # no Coulomb force",
            [C + "test_verify_and_tune_without_friction_force"],
            "the DF root solve runs on a zero friction level"),

@@ -1,216 +1,20 @@
-"""Hybrid describing-function prediction of friction limit cycles in sampled-data joint servos.
+"""Limit cycles of the hybrid loop cut at a friction element: ``L(jw)``, ``1 + N L = 0``, Loeb, gains.
 
-J.-G. Kim, "A Study on the Robust Digital Tracking Control of a Robot with Flexible Joints",
-section IV, eqs (12)-(16) and Table 1, with the corrections of ``shared/papers/README.md``:
-
-* Coulomb friction in the forward path (eqs (13)-(16)). The element ``N`` takes the applied
-  torque ``tau_a = M sin(wt)`` on an inertia with Coulomb friction ``F`` and returns the torque
-  that actually accelerates it, ``tau_s`` (``tau_a - F sign(v)`` while sliding, 0 while stuck).
-  With ``lam = F/M`` it does not depend on the inertia or on ``w``. The printed branch conditions
-  are swapped: for ``lam < lam_star = 2/sqrt(pi^2 + 4) = 0.5370`` the inertia slides all the time
-  and ``N = 1 - 2 lam^2 + 2j lam sqrt((2/pi)^2 - lam^2)`` (printed ``1 - lam^2``); above
-  ``lam_star`` it sticks for part of each half period and the stick-slip formulas of eq (16) hold.
-  :func:`coulomb_df_time_domain` checks both against a harmonic fit of the exact time response.
-* The linear part ``L(jw)`` of eq (12) is derived here from the plant's state-space model for the
-  loop cut at the friction element, not transcribed (eq (12) has stray factors of ``n`` and
-  lacks the sampler's ``1/T``; eq (17) is unusable). See :func:`linear_part`.
-* A limit cycle is predicted where ``1 + N(M) L(jw) = 0``; its stability follows Loeb's criterion.
-
-Units: ``M`` is the amplitude of the applied torque at the friction element in N·m; the paper's
-Table 1 prints it in "motor volts" ``M R / Kt`` (the stall voltage giving that torque), reported as
-``M_volts``. ``M1`` is the amplitude of the fundamental of the measured output (``x1``,
-potentiometer volts for the Kim joint).
+The linear part ``L(jw)`` of the loop (corrected eq (12)) from the plant's state-space model, the
+predicted limit cycles where it meets ``-1/N(M)`` of the Coulomb element
+(:mod:`.elements`), their stability by Loeb's criterion, and their exact gain derivatives by the
+implicit function theorem.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
-from scipy.optimize import brentq, root
+from scipy.optimize import root
 
 from servosynth.plants.linear import as_plant
-
-LAMBDA_STAR = 2.0 / np.sqrt(np.pi**2 + 4.0)
-"""``F/M`` above which the inertia sticks part of each cycle (``tan(asin lam) = 2/pi``)."""
-
-
-# --------------------------------------------------------------------------- Coulomb friction
-
-
-def _coulomb_df_lambda(lam: float) -> complex:
-    """``N`` as a function of ``lam = F/M`` (scalar)."""
-    if lam <= 0.0:
-        return 1.0 + 0.0j
-    if lam >= 1.0:
-        return 0.0j
-    if lam < LAMBDA_STAR:
-        a = 1.0 - 2.0 * lam**2
-        b = 2.0 * lam * np.sqrt((2.0 / np.pi) ** 2 - lam**2)
-        return complex(a, b)
-    al = np.arcsin(lam)
-    sa, ca = np.sin(al), np.cos(al)
-
-    # The slide that starts at breakaway (phase al) stops at phase pi + be; eq (16) third line.
-    def h(be):
-        return np.cos(be) - be * sa + ca - (np.pi - al) * sa
-
-    be = brentq(h, -al, al, xtol=1e-15, rtol=4 * np.finfo(float).eps)
-    sb, cb = np.sin(be), np.cos(be)
-    a = (np.pi - (al - be) - sa * (ca + cb) - cb * (sa + sb)) / np.pi
-    b = (sa + sb) ** 2 / np.pi
-    return complex(a, b)
-
-
-def coulomb_df(M_over_F):
-    """Describing function of Coulomb friction in the forward path, eqs (13)-(16) corrected.
-
-    Parameters
-    ----------
-    M_over_F : float or array_like
-        Amplitude ``M`` of the applied torque divided by the friction level ``F`` (``1/lam``).
-
-    Returns
-    -------
-    complex or ndarray of complex
-        ``N = a + j b``; 0 for ``M <= F`` (the inertia never breaks away), 1 for ``M -> inf``.
-    """
-    x = np.asarray(M_over_F, float)
-    out = np.array([_coulomb_df_lambda(1.0 / v if v > 0 else np.inf) for v in x.ravel()], complex)
-    return complex(out[0]) if x.ndim == 0 else out.reshape(x.shape)
-
-
-def coulomb_df_time_domain(M_over_F: float, n_periods: int = 12) -> complex:
-    """Harmonic fit of the exact periodic response of a unit inertia with Coulomb friction.
-
-    Independent of eqs (15)-(16): drives ``v' = sin(theta) - lam sign(v)`` (stuck while
-    ``v = 0`` and ``|sin theta| <= lam``) from rest, locates every stop and breakaway by root
-    finding on the closed-form velocity, and integrates the fundamental Fourier coefficients of
-    the accelerating torque exactly over the last period.
-
-    Parameters
-    ----------
-    M_over_F : float
-        ``M/F = 1/lam``.
-    n_periods : int
-        Periods simulated; the last is analysed (the transient from rest dies within a few).
-
-    Returns
-    -------
-    complex
-        ``b1 + j a1`` of the accelerating torque per unit ``M`` (``sin`` and ``cos`` coefficients).
-    """
-    lam = 1.0 / M_over_F
-    if lam >= 1.0:
-        return 0.0j
-    end = 2 * np.pi * n_periods
-    start_fit = end - 2 * np.pi
-    pieces = []  # (theta0, theta1, direction): sliding with v' = sin - direction*lam
-    theta, stuck = 0.0, True
-    grid_step = 2 * np.pi / 400
-    while theta < end:
-        if stuck:
-            # breakaway: first theta > current with |sin| > lam
-            t = theta
-            while abs(np.sin(t)) <= lam:
-                t += grid_step
-            lo = t - grid_step
-            theta = brentq(lambda s: abs(np.sin(s)) - lam, max(lo, theta), t, xtol=1e-14)
-            theta = float(np.nextafter(theta, np.inf))
-            stuck = False
-            continue
-        d = float(np.sign(np.sin(theta)))
-        t0 = theta
-
-        def vel(s, t0=t0, d=d):
-            return d * ((np.cos(t0) - np.cos(s)) - d * lam * (s - t0))
-
-        t = t0 + grid_step
-        while vel(t) > 0:
-            t += grid_step
-        t1 = brentq(vel, max(t - grid_step, t0 + 1e-12), t, xtol=1e-14)
-        pieces.append((t0, t1, d))
-        theta = t1
-        stuck = abs(np.sin(theta)) <= lam
-        if not stuck:
-            theta = float(np.nextafter(theta, np.inf))
-
-    def prim_sin(s, d):  # integral of (sin s - d lam) sin s
-        return s / 2 - np.sin(2 * s) / 4 + d * lam * np.cos(s)
-
-    def prim_cos(s, d):  # integral of (sin s - d lam) cos s
-        return np.sin(s) ** 2 / 2 - d * lam * np.sin(s)
-
-    b1 = a1 = 0.0
-    for t0, t1, d in pieces:
-        lo, hi = max(t0, start_fit), min(t1, end)
-        if hi > lo:
-            b1 += prim_sin(hi, d) - prim_sin(lo, d)
-            a1 += prim_cos(hi, d) - prim_cos(lo, d)
-    return complex(b1 / np.pi, a1 / np.pi)
-
-
-@lru_cache(maxsize=1)
-def _minus_inv_N_table():
-    """Dense table of ``-1/N`` over ``lam`` in (0, 1): phase (rad, in (pi/2, pi)) and log radius."""
-    lam = np.concatenate([np.linspace(1e-4, 0.9, 1500), 1.0 - np.geomspace(0.1, 1e-7, 1500)[1:]])
-    N = np.array([_coulomb_df_lambda(v) for v in lam])
-    w = -1.0 / N
-    return lam, np.angle(w), np.log(np.abs(w))
-
-
-# --------------------------------------------------------------------------- generic elements
-
-
-def saturation_df(A, limit: float, slope: float = 1.0):
-    """Describing function of a symmetric saturation ``clip(slope x, -limit, limit)``.
-
-    Parameters
-    ----------
-    A : float or array_like
-        Input amplitude(s).
-    limit : float
-        Output bound.
-    slope : float
-        Gain in the linear region.
-    """
-    A = np.asarray(A, float)
-    r = np.clip(limit / (slope * np.where(A > 0, A, np.inf)), 0.0, 1.0)
-    N = slope * (2.0 / np.pi) * (np.arcsin(r) + r * np.sqrt(1.0 - r**2))
-    return N[()] if N.ndim == 0 else N
-
-
-def relay_df(A, level: float, hysteresis: float = 0.0):
-    """Describing function of a relay ``+-level`` switching at ``+-hysteresis`` (ideal for 0).
-
-    Returns NaN for ``A < hysteresis`` (the relay never switches). The lag ``-j 4 level c /(pi A^2)``
-    is the hysteresis; conventions match ``control.relay_hysteresis_nonlinearity(level, hysteresis)``.
-    """
-    A = np.asarray(A, float)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        c = hysteresis / A
-        N = 4.0 * level / (np.pi * A) * (np.sqrt(1.0 - c**2) - 1j * c)
-    N = np.where(A >= hysteresis, N, np.nan + 0j)
-    return N[()] if N.ndim == 0 else N
-
-
-def backlash_df(A, width: float):
-    """Describing function of friction-dominated backlash of total ``width`` (dead band ``+-width/2``).
-
-    0 for ``A <= width/2``. Conventions match ``control.friction_backlash_nonlinearity(width)``.
-    """
-    A = np.asarray(A, float)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        q = np.clip(1.0 - width / A, -1.0, 1.0)
-        re = 0.5 + (np.arcsin(q) + q * np.sqrt(1.0 - q**2)) / np.pi
-        im = -(2.0 * width / A - (width / A) ** 2) / np.pi
-        N = re + 1j * im
-    N = np.where(A > width / 2, N, 0j)
-    return N[()] if N.ndim == 0 else N
-
-
-# --------------------------------------------------------------------------- linear part
+from servosynth.synthesis.describing_function.elements import coulomb_df_locus, coulomb_df_of_lambda
 
 
 def friction_element(plant, cut: str | None = None):
@@ -317,9 +121,6 @@ def linear_part(plant, controller, omega, *, cut: str | None = None):
     return _loop_responses(as_plant(plant), controller, omega, cut)[0]
 
 
-# --------------------------------------------------------------------------- prediction
-
-
 @dataclass(frozen=True)
 class LimitCyclePrediction:
     """One intersection of ``L(jw)`` with ``-1/N(M)``.
@@ -397,7 +198,7 @@ class LimitCycleAnalysis:
 
         fig = ax.figure if ax is not None else plt.figure(figsize=(6, 5))
         ax = ax or fig.add_subplot()
-        lam, phase, logr = _minus_inv_N_table()
+        lam, phase, logr = coulomb_df_locus()
         ninv = np.exp(logr + 1j * phase)
         ax.plot(self.L.real, self.L.imag, label="L(jω)")
         ax.plot(ninv.real, ninv.imag, "--", label="−1/N(M)")
@@ -459,7 +260,7 @@ def predict_limit_cycles(
     lo, hi = omega_range or (1e-2, 0.999 * np.pi / T)
     w = np.geomspace(lo, hi, n_omega)
     L = _loop_responses(plant, controller, w, cut, _scan_parts(plant, w, cut, T))[0]
-    lam_tab, ph_tab, logr_tab = _minus_inv_N_table()
+    lam_tab, ph_tab, logr_tab = coulomb_df_locus()
     ph = np.angle(L)
     inside = (ph > ph_tab.min()) & (ph < ph_tab.max())
     g = np.log(np.abs(L)) - np.interp(ph, ph_tab[::-1], logr_tab[::-1])
@@ -470,7 +271,7 @@ def predict_limit_cycles(
 
     def residual(x):
         ww, lnM = x
-        N = _coulomb_df_lambda(F / np.exp(lnM))
+        N = coulomb_df_of_lambda(F / np.exp(lnM))
         r = 1.0 + N * linear_part(plant, controller, ww, cut=cut)[0]
         return [r.real, r.imag]
 
@@ -508,7 +309,7 @@ def refine_limit_cycle(
     F, cut = fe.level, fe.name
 
     def residual(x):
-        N = _coulomb_df_lambda(F / np.exp(x[1]))
+        N = coulomb_df_of_lambda(F / np.exp(x[1]))
         r = 1.0 + N * linear_part(plant, controller, x[0], cut=cut)[0]
         return [r.real, r.imag]
 
@@ -521,14 +322,14 @@ def refine_limit_cycle(
 
 
 def _prediction(plant, controller, cut, w, M, F, vpn) -> LimitCyclePrediction:
-    N = _coulomb_df_lambda(F / M)
+    N = coulomb_df_of_lambda(F / M)
     Lw, Y = (a[0] for a in _loop_responses(plant, controller, w, cut))
     # Loeb: ds/dM = N'/(N^2 L'(s)) with L'(s) = -j dL/dw; stable if it points into Re s < 0.
     dw = 1e-6 * w
     L_pm = linear_part(plant, controller, [w + dw, w - dw], cut=cut)
     dL_dw = (L_pm[0] - L_pm[1]) / (2 * dw)
     dM = 1e-7 * M
-    dN_dM = (_coulomb_df_lambda(F / (M + dM)) - _coulomb_df_lambda(F / (M - dM))) / (2 * dM)
+    dN_dM = (coulomb_df_of_lambda(F / (M + dM)) - coulomb_df_of_lambda(F / (M - dM))) / (2 * dM)
     ds_dM = dN_dM / (N**2 * (-1j * dL_dw))
     return LimitCyclePrediction(
         omega=w,
@@ -541,9 +342,6 @@ def _prediction(plant, controller, cut, w, M, F, vpn) -> LimitCyclePrediction:
         residual=float(abs(1 + N * Lw)),
         element=cut,
     )
-
-
-# --------------------------------------------------------------------------- gain sensitivity
 
 
 @dataclass(frozen=True)
@@ -586,11 +384,13 @@ def limit_cycle_sensitivity(
     """
     fe = friction_element(plant, cut or prediction.element or None)
     F, cut = fe.level, fe.name
-    return _sensitivity_at(plant, controller, prediction.omega, prediction.M, F, cut)[1]
+    return sensitivity_at(plant, controller, prediction.omega, prediction.M, F, cut)[1]
 
 
-def _sensitivity_at(plant, controller, w, M, F, cut) -> tuple[float, LimitCycleSensitivity]:
-    """``(M1, sensitivity)`` at ``(w, M)``, on the intersection or (for differences) next to it."""
+def sensitivity_at(plant, controller, w, M, F, cut) -> tuple[float, LimitCycleSensitivity]:
+    """``(M1, sensitivity)`` of the cycle at frequency ``w`` (rad/s) and applied-torque amplitude ``M``
+    (N·m) against the friction level ``F`` (N·m) of the element ``cut``: on an intersection of
+    :func:`predict_limit_cycles`, or next to one (a difference quotient of the gradient)."""
     from servosynth.synthesis.delayed_output import DelayedOutputController
 
     T = controller.T
@@ -607,12 +407,14 @@ def _sensitivity_at(plant, controller, w, M, F, cut) -> tuple[float, LimitCycleS
     phi = zoh * basis  # dHD/dK
     dL_dK = (au * Y / (Ev * den)) * phi
     dY_dK = (-Y * gu / den) * phi
-    N = _coulomb_df_lambda(F / M)
+    N = coulomb_df_of_lambda(F / M)
     hw = 1e-6 * w
     Lp, Yp = _loop_responses(plant, controller, [w + hw, w - hw], cut)
     dL_dw, dY_dw = (Lp[0] - Lp[1]) / (2 * hw), (Yp[0] - Yp[1]) / (2 * hw)
     hl = 1e-6
-    dN_dl = (_coulomb_df_lambda(F / (M * np.exp(hl))) - _coulomb_df_lambda(F / (M * np.exp(-hl)))) / (2 * hl)
+    dN_dl = (coulomb_df_of_lambda(F / (M * np.exp(hl))) - coulomb_df_of_lambda(F / (M * np.exp(-hl)))) / (
+        2 * hl
+    )
     rx = np.array([N * dL_dw, dN_dl * L])  # dr/d(w, ln M)
     Jx = np.array([[rx[0].real, rx[1].real], [rx[0].imag, rx[1].imag]])
     rK = N * dL_dK
