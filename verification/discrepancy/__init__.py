@@ -7,7 +7,8 @@ Public API: :func:`load_csv` / :func:`from_arrays` (run data), :func:`check_reco
 
 from servosynth.verification.discrepancy.data import DataError, RunData, check_record, from_arrays, load_csv
 from servosynth.verification.discrepancy.model import Model, closed_replay, plant_replay
-from servosynth.verification.discrepancy.workflow import Diagnosis, diagnose, model_from_spec
+from servosynth.verification.discrepancy.result import Diagnosis
+from servosynth.verification.discrepancy.workflow import diagnose, model_from_spec
 
 __all__ = [
     "DataError",

@@ -10,7 +10,7 @@ the fraction of time at rest (dwell). The replays run the whole loop with the sp
 (the record's noise floor stands in for an unstated sensor noise) over a few noise streams, after a
 pre-roll at the initial reference so that they start settled as the bench did. Each feature's
 difference is scaled by its spread over the streams (with a floor per kind of feature); the scaled
-differences are the residual the forward selection of :mod:`.workflow` works on (one "sample" per
+differences are the residual the forward selection of :mod:`.selection` works on (one "sample" per
 feature; at the right model they are about unit normal).
 """
 
@@ -88,7 +88,8 @@ def diagnose_closed(
     wall0,
     say,
 ):
-    from servosynth.verification.discrepancy.workflow import Diagnosis, _select, _verdict
+    from servosynth.verification.discrepancy.result import Diagnosis, verdict_of
+    from servosynth.verification.discrepancy.selection import StepwiseSelection
 
     t_rel = data.t - data.t[0]
     r_s = data.r[np.clip(np.searchsorted(t_rel, np.arange(K + 1) * T, side="right") - 1, 0, None)]
@@ -139,7 +140,7 @@ def diagnose_closed(
     ctx = _effects.Context(base, T, u_peak, v_peak, "closed", False)
     cands = _effects.all_candidates(ctx, effects)
     say(f"closed-loop replay from r: {len(cands)} candidates, {f_data.size} features of {len(segs)} steps")
-    sel = _select(
+    sel = StepwiseSelection(
         base,
         cands,
         lambda vals: z_of(apply_all(base, vals)),
@@ -154,7 +155,7 @@ def diagnose_closed(
         say=say,
         white=True,
         look_ahead=False,  # its bar is set on sample-by-sample replays, not ~14 features
-    )
+    ).run()
     fits = [replace(f, found_by="closed-loop statistics") for f in sel.fits]
     model = apply_all(nominal, sel.values) if fits else nominal
     y_before = np.interp(t_cmp, np.arange(K + 1) * T, sol0.y_measured[pre:])
@@ -174,7 +175,7 @@ def diagnose_closed(
     }
     rms0 = float(np.sqrt(np.mean((y_before - y_cmp) ** 2)))
     rms1 = float(np.sqrt(np.mean((y_after - y_cmp) ** 2)))
-    verdict = _verdict(fits, sel.why_stopped, z_rms0, z_rms1, 1.0, sel.ambiguous)
+    verdict = verdict_of(fits, sel.why_stopped, z_rms0, z_rms1, 1.0, sel.ambiguous)
     return Diagnosis(
         replay="closed",
         noise_floor=sigma,

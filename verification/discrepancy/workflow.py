@@ -22,200 +22,36 @@ The loop is split at the logged signals (closed-loop identification practice):
   (sensor noise, ADC step) in it, over a few noise streams, and compared by statistics noise does
   not scramble (:mod:`.statistics`).
 
-Several effects: forward selection (every remaining candidate fitted on top of the selected ones,
-the best one added, then all selected refitted jointly), a likelihood-ratio gate on the effective
-sample size of the coloured residual, a backward pass that drops any effect whose removal the data
-does not object to, and no effect kept at its no-effect value.
+Several effects (:mod:`.selection`): forward selection (every remaining candidate fitted on top of
+the selected ones, the best one added, then all selected refitted jointly), a likelihood-ratio gate
+on the effective sample size of the coloured residual, a backward pass that drops any effect whose
+removal the data does not object to, and no effect kept at its no-effect value. The result is a
+:class:`~.result.Diagnosis`.
 
 Look-alikes: the record decides between two candidates by their likelihood ratio on the whole
 record (on the best's effective sample size). Candidates within its 95 % quantile of the best are
 look-alikes the record cannot separate: the one named is chosen by the stated ranking rule
-(:func:`ranking_rule`), and the result says so, where (if
-anywhere) the two fitted models part, and which experiment would separate them.
+(:func:`~.selection.ranking_rule`), and the result says so, where (if anywhere) the two fitted
+models part, and which experiment would separate them.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 
 import numpy as np
-from scipy.stats import chi2
 
 from servosynth.verification.discrepancy import command as _cmd
 from servosynth.verification.discrepancy import effects as _effects
 from servosynth.verification.discrepancy import residual as _res
 from servosynth.verification.discrepancy.data import DataError, RunData
 from servosynth.verification.discrepancy.effects import Candidate, apply_all
-from servosynth.verification.discrepancy.fit import (
-    Fit,
-    Scale,
-    bic,
-    fit_candidate,
-    lr_statistic,
-    polish,
-    refit,
-)
+from servosynth.verification.discrepancy.fit import Fit, bic
 from servosynth.verification.discrepancy.fit import effective_n as _effective_n
 from servosynth.verification.discrepancy.model import LOOP_KEYS, Model, plant_replay
-from servosynth.verification.discrepancy.separate import separating_experiment
-
-
-def ranking_rule(cands) -> str:
-    """The order in which look-alikes the record cannot separate are named (each candidate's
-    ``preference``: the more common physical cause first), as the output states it."""
-    by = {}
-    for c in cands:
-        by.setdefault(c.preference, set()).add(c.effect)
-    order = " > ".join(" = ".join(sorted(by[k])) for k in sorted(by))
-    return f"named by the ranking rule (the more common physical cause first): {order}"
-
-
-@dataclass(frozen=True)
-class Ambiguity:
-    """Two look-alike candidates the record cannot separate: ``effects`` = (named, other).
-
-    ``lr``: likelihood-ratio statistic between the two fits on the whole record (below the 95 %
-    quantile). The named one is chosen by ``rule`` (:func:`ranking_rule`), not by the data.
-    ``n_parting``: samples where the two fitted models' outputs differ by more than twice the floor
-    (``where``: their time span, s; 0 and None: nowhere in the record). ``separate_by``: the
-    experiment that would separate them. ``decided_by``: "ranking rule", or "lower residual" for two
-    look-ahead pairs (``effects`` then names each pair as ``"a + b"``).
-    """
-
-    effects: tuple[str, ...]
-    lr: float
-    separate_by: str
-    rule: str = ""
-    n_parting: int = 0
-    where: tuple[float, float] | None = None
-    decided_by: str = "ranking rule"
-
-    def as_dict(self) -> dict:
-        return {
-            "effects": list(self.effects),
-            "lr": self.lr,
-            "separate_by": self.separate_by,
-            "decided_by": self.decided_by,
-            "rule": self.rule,
-            "n_parting": self.n_parting,
-            "where": list(self.where) if self.where else None,
-        }
-
-
-@dataclass(frozen=True)
-class Diagnosis:
-    """Result of :func:`diagnose`.
-
-    ``t`` are the comparison instants (s from the record start), ``y_data`` the measurement there,
-    ``y_before``/``y_after`` the nominal and updated models' replays. ``missing_effects`` are the
-    named effects, each with its interval and the replay that found it (empty: ``none``);
-    ``candidates`` every first-round fit sorted by score, ``rounds`` the fits of every round of the
-    forward selection (``second_round`` is ``rounds[1]``). ``model`` is the updated model.
-    ``ambiguous``: look-alikes of a named effect the record cannot separate (the one named is the
-    first in :func:`ranking_rule`, and each entry says so). ``explained``: the updated replay is
-    within ``gate`` times the replay floor (False: the verdict says what the search reached and
-    that the record holds more than the candidates describe).
-    """
-
-    replay: str
-    noise_floor: float
-    rms_before: float
-    rms_after: float
-    windows: tuple[_res.Window, ...]
-    missing_effects: tuple[Fit, ...]
-    candidates: tuple[Fit, ...]
-    second_round: tuple[Fit, ...]
-    verdict: str
-    t: np.ndarray
-    y_data: np.ndarray
-    y_before: np.ndarray
-    y_after: np.ndarray
-    nominal: Model
-    model: Model
-    n_points: int
-    n_simulations: int
-    wall_time_s: float
-    refit_status: str = ""
-    rounds: tuple[tuple[Fit, ...], ...] = ()
-    ambiguous: tuple[Ambiguity, ...] = ()
-    steps: tuple[dict, ...] = ()
-    command: _cmd.CommandLog | None = None
-    controller: _cmd.ControllerReplay | None = None
-    measurement: dict = field(default_factory=dict)
-    warnings: tuple[str, ...] = ()
-    n_effective: float = 0.0
-    explained: bool = True
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        return tuple(f.effect for f in self.missing_effects) or ("none",)
-
-    def as_dict(self, updated_spec: str | None = None) -> dict:
-        """The JSON contract of ``servosynth diagnose --out`` (plus explanatory fields)."""
-        return {
-            "replay": self.replay,
-            "noise_floor": self.noise_floor,
-            "rms_before": self.rms_before,
-            "rms_after": self.rms_after,
-            "windows": [w.as_dict() for w in self.windows],
-            "missing_effects": [
-                {
-                    "name": f.effect,
-                    "parameters": f.parameters,
-                    "rms_after": f.rms,
-                    "where": f.where,
-                    "unit": f.unit,
-                    "nominal": f.nominal,
-                    "interval": list(f.interval) if f.interval else None,
-                    "found_by": f.found_by,
-                }
-                for f in self.missing_effects
-            ],
-            "candidates": [f.as_dict() for f in self.candidates],
-            "second_round": [f.as_dict() for f in self.second_round],
-            "rounds": [[f.as_dict() for f in r] for r in self.rounds],
-            "steps": list(self.steps),
-            "ambiguous": [a.as_dict() for a in self.ambiguous],
-            "command_log": self.command.as_dict() if self.command else None,
-            "controller_replay": self.controller.as_dict() if self.controller else None,
-            "measurement": self.measurement,
-            "warnings": list(self.warnings),
-            "updated_spec": updated_spec,
-            "verdict": self.verdict,
-            "explained": self.explained,
-            "n_points": self.n_points,
-            "n_effective": self.n_effective,
-            "n_simulations": self.n_simulations,
-            "wall_time_s": self.wall_time_s,
-            "refit": self.refit_status,
-        }
-
-    def plot(self):
-        """Overlay of data, nominal and updated replays; residuals with the noise band and windows."""
-        import matplotlib.pyplot as plt
-
-        fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
-        a1.plot(self.t, self.y_data, ".", ms=2, color="k", label="measured")
-        a1.plot(self.t, self.y_before, lw=1.2, label=f"nominal (RMS {self.rms_before:.3g})")
-        if self.missing_effects:
-            a1.plot(
-                self.t, self.y_after, lw=1.2, label=f"+ {' + '.join(self.names)} (RMS {self.rms_after:.3g})"
-            )
-        a1.set_ylabel("output")
-        a1.legend(fontsize=8)
-        a2.plot(self.t, self.y_before - self.y_data, lw=1, label="residual, nominal")
-        if self.missing_effects:
-            a2.plot(self.t, self.y_after - self.y_data, lw=1, label="residual, updated")
-        a2.axhspan(-self.noise_floor, self.noise_floor, color="grey", alpha=0.25, label="noise floor ±1σ")
-        for i, w in enumerate(self.windows):
-            a2.axvspan(w.t0, w.t1, color="C3", alpha=0.12, label="residual above floor" if i == 0 else None)
-        a2.set_ylabel("model − data")
-        a2.set_xlabel("t (s, from record start)")
-        a2.legend(fontsize=8)
-        a1.set_title(self.verdict, fontsize=9)
-        fig.tight_layout()
-        return fig
+from servosynth.verification.discrepancy.result import Diagnosis, unexplained_part, verdict_of
+from servosynth.verification.discrepancy.selection import StepwiseSelection
 
 
 def model_from_spec(spec) -> Model:
@@ -453,7 +289,7 @@ def diagnose(
         f"plant replay: {len(cands)} candidates, {n} comparison points, noise floor {sigma:.3g}"
         f" (replay floor {floor:.3g})"
     )
-    sel = _select(
+    sel = StepwiseSelection(
         base,
         cands,
         lambda vals: residual_of(apply_all(base, vals)),
@@ -467,7 +303,7 @@ def diagnose(
         n_follow=n_follow,
         say=say,
         t_of=lambda idx: t_cmp[idx],
-    )
+    ).run()
     fits = list(sel.fits)
     if mode == "controller":
         fits = [replace(f, found_by="plant replay of the command rebuilt by the controller") for f in fits]
@@ -496,7 +332,7 @@ def diagnose(
     labels = _res.regimes(t_cmp, y_cmp, None, np.interp(t_cmp, np.arange(K + 1) * T, log.held), T=T)
     wins = tuple(_res.windows(t_cmp, res_nom, sigma, labels))
     best = sel.rounds[-1][0] if sel.rounds and sel.rounds[-1] else None
-    verdict = _verdict(fits, sel.why_stopped, rms0, rms1, floor, sel.ambiguous, gate=gate, best=best)
+    verdict = verdict_of(fits, sel.why_stopped, rms0, rms1, floor, sel.ambiguous, gate=gate, best=best)
     return Diagnosis(
         replay=mode,
         noise_floor=sigma,
@@ -525,7 +361,7 @@ def diagnose(
         measurement=measurement,
         warnings=tuple(warnings),
         n_effective=_effective_n(res_after),
-        explained=not _unexplained(rms1, floor, gate, None, fits),
+        explained=not unexplained_part(rms1, floor, gate, None, fits),
     )
 
 
@@ -546,458 +382,3 @@ def _measurement(sigma: float, nominal: Model) -> dict:
             "(verification.sensor_noise)"
         )
     return out
-
-
-@dataclass(frozen=True)
-class _Selection:
-    values: dict
-    fits: tuple[Fit, ...]
-    rss: float
-    rounds: tuple[tuple[Fit, ...], ...]
-    ambiguous: tuple[Ambiguity, ...]
-    steps: tuple[dict, ...]
-    why_stopped: str
-    refit_status: str
-
-
-def _select(
-    base,
-    cands,
-    residual_of_vals,
-    res0,
-    n,
-    sigma,
-    *,
-    gate,
-    alpha,
-    min_excess_drop,
-    max_effects,
-    n_follow,
-    say,
-    white=False,
-    t_of=None,
-    look_ahead=True,
-) -> _Selection:
-    """Forward selection with joint refits, then a backward pass and the no-effect check (``white``:
-    the residual's entries are independent, e.g. scaled feature differences; ``t_of`` maps residual
-    indices to times, s; ``look_ahead``: try pairs when no single step passes far above the floor,
-    :func:`_look_ahead`)."""
-    t_of = t_of or (lambda idx: np.asarray(idx, float))
-    effective_n = (lambda r: float(np.size(r))) if white else _effective_n
-
-    def rss_of(vals):
-        r = residual_of_vals(vals)
-        return float(r @ r) if np.all(np.isfinite(r)) else float("inf")
-
-    looked = False
-
-    def try_pair(round_fits, values, rss_cur):
-        """The look-ahead's joint fit when a pair passes, else None (its refused step is logged). Once
-        per selection, where the greedy search first stalls: on top of selected effects every pair's
-        replays carry theirs (with a coast, minutes on a 100-row staircase)."""
-        nonlocal looked
-        if looked or not (look_ahead and rss_cur > FAR * floor_rss and len(values) + 2 <= max_effects):
-            return None
-        looked = True
-        say(f"round {len(rounds)}, looking ahead: the round's best three each paired with every candidate")
-        jf, la_fits, la_steps, la_alike = _look_ahead(
-            values, round_fits[:3], cands, residual_of_vals, rss_cur, n, floor_rss, sigma, alpha, effective_n
-        )
-        steps.extend(la_steps)
-        if jf is None:
-            return None
-        rounds.append(la_fits)
-        ambiguous.extend(la_alike)
-        return jf
-
-    values: dict = {}
-    rss_cur = float(res0 @ res0)
-    res_cur = res0
-    rounds, ambiguous, steps = [], [], []
-    floor_rss = n * sigma**2
-    why = ""
-    status = ""
-    order = list(cands)
-    rule = ranking_rule(cands)
-    q95 = chi2.ppf(0.95, 1)
-    while len(values) < max_effects:
-        if np.sqrt(rss_cur / n) <= gate * sigma:
-            rms = np.sqrt(rss_cur / n)
-            why = f"the residual is at the noise floor (RMS {rms:.3g} <= {gate:g} x {sigma:.3g})"
-            break
-        taken = {c.plant_key or c.loop_key for c in values}
-        pool = [c for c in order if (c.plant_key or c.loop_key) not in taken]
-        if rounds:
-            pool = pool[:n_follow]
-        if not pool:
-            why = "no candidate left"
-            break
-        n_eff_cur = effective_n(res_cur)
-        say(f"round {len(rounds) + 1}: fitting {len(pool)} candidates on top of {len(values)} effect(s)")
-        k = len(values) + 1
-        fits = sorted(
-            (
-                fit_candidate(c, lambda v, c=c, vals=values: rss_of({**vals, c: v}), n, n_eff_cur, k=k)
-                for c in pool
-            ),
-            key=lambda f: f.rss,
-        )
-        # the ones explaining about as much as the best are compared at the bottoms of their valleys,
-        # not where their 1-D searches stopped (which decided the look-alikes by search precision)
-        close = [f for f in fits if f.rss - fits[0].rss <= 0.1 * max(rss_cur - fits[0].rss, 1e-300)]
-        if len(close) > 1:
-            fits = sorted(
-                (
-                    polish(
-                        f,
-                        lambda v, c=f.candidate, vals=values: residual_of_vals({**vals, c: v}),
-                        n_eff_cur,
-                        k=k,
-                    )
-                    if f in close
-                    else f
-                    for f in fits
-                ),
-                key=lambda f: f.rss,
-            )
-        rounds.append(tuple(fits))
-        order = [f.candidate for f in fits]
-        # look-alikes: candidates within the 95 % LR quantile of the best (on the best's residual);
-        # the record decides between them where their predictions part, else the ranking rule
-        r_best = residual_of_vals({**values, fits[0].candidate: fits[0].value})
-        n_eff_best = effective_n(r_best) if np.all(np.isfinite(r_best)) else 1.0
-        # (and one that explains at least 90 % of what the best explains: on a residual with few
-        # effective samples everything is within the quantile)
-        gain = max(rss_cur - fits[0].rss, 1e-300)
-        alike = [
-            f
-            for f in fits
-            if lr_statistic(f.rss, fits[0].rss, n_eff_best) < q95
-            and f.rss - fits[0].rss <= 0.1 * gain
-            and not _at_nominal(f.candidate, f.value)
-        ]
-        best, pairs = _settle(alike or fits[:1], values, residual_of_vals, sigma, t_of, rule)
-        if _at_nominal(best.candidate, best.value):
-            jf = try_pair(fits, values, rss_cur)
-            if jf is None:
-                why = f"the best candidate, {best.effect}, fits at its no-effect value"
-                break
-            values, rss_cur, res_cur, status = dict(jf.values), jf.rss, jf.residual, jf.status
-            continue
-        jf = refit(
-            list(values) + [best.candidate],
-            {**values, best.candidate: best.value},
-            residual_of_vals,
-            intervals=False,
-        )
-        if jf.rss > best.rss:
-            jf = replace(
-                jf,
-                values={**values, best.candidate: best.value},
-                rss=best.rss,
-                residual=residual_of_vals({**values, best.candidate: best.value}),
-            )
-        n_eff = effective_n(jf.residual)
-        lr = lr_statistic(rss_cur, jf.rss, n_eff)
-        drop = (rss_cur - jf.rss) / max(rss_cur - floor_rss, 1e-300)
-        step = {
-            "effect": best.candidate.key,
-            "value": jf.values[best.candidate],
-            "rss_before": rss_cur,
-            "rss_after": jf.rss,
-            "n_eff": n_eff,
-            "lr": lr,
-            "lr_threshold": chi2.ppf(1 - alpha, 1),
-            "excess_explained": drop,
-        }
-        # far above the floor the residual is one smooth misfit with a handful of effective samples
-        # (another effect still missing): a step explaining most of the excess is then judged on the
-        # floor's own noise, and the backward pass checks it again once the residual is white
-        dominant = rss_cur > FAR * floor_rss and drop >= DOMINANT
-        if dominant and lr <= chi2.ppf(1 - alpha, 1):
-            lr = _floor_lr(rss_cur, jf.rss, sigma, n_eff, n)
-            step["lr_on_floor"] = lr
-        failed = ""
-        if lr <= chi2.ppf(1 - alpha, 1):
-            failed = (
-                f"the best further candidate, {best.effect}, is not significant "
-                f"(LR {lr:.3g} on {n_eff:.0f} effective samples)"
-            )
-        elif drop < min_excess_drop:
-            failed = (
-                f"the best further candidate, {best.effect}, explains only {100 * drop:.0f} % of the "
-                "residual above the noise floor"
-            )
-        if failed:
-            step["accepted"] = False
-            steps.append(step)
-            # (the first's look-alikes of the refused single step are not carried: alone it explained little)
-            jf = try_pair(fits, values, rss_cur)
-            if jf is None:
-                why = failed
-                break
-            values, rss_cur, res_cur, status = dict(jf.values), jf.rss, jf.residual, jf.status
-            pair_keys = " + ".join(c.key for c in list(values)[-2:])
-            say(f"  + {pair_keys} together (RMS {np.sqrt(rss_cur / n):.3g})")
-            continue
-        step["accepted"] = True
-        steps.append(step)
-        for other, extra in pairs:
-            if other.effect == best.effect:
-                continue
-            lr_alt = lr_statistic(other.rss, best.rss, n_eff_best)
-            ambiguous.append(
-                Ambiguity(
-                    (best.candidate.key, other.candidate.key),
-                    lr_alt,
-                    separating_experiment(base, best, other),
-                    **extra,
-                )
-            )
-        values = dict(jf.values)
-        rss_cur, res_cur = jf.rss, jf.residual
-        status = jf.status
-        say(f"  + {best.candidate.key} = {values[best.candidate]:.4g} (RMS {np.sqrt(rss_cur / n):.3g})")
-    else:
-        why = f"at most {max_effects} effects"
-    # backward pass: drop what the data does not need
-    changed = True
-    while changed and len(values) > 1:
-        changed = False
-        for c in list(values):
-            rest = {k: v for k, v in values.items() if k is not c}
-            jr = refit(list(rest), rest, residual_of_vals, intervals=False)
-            n_eff = effective_n(res_cur)
-            lr = lr_statistic(jr.rss, rss_cur, n_eff)
-            # the forward pass's rule for a dominant step: while the residual is still one smooth
-            # misfit far above the floor, an effect carrying most of the excess is judged on the floor
-            if jr.rss > FAR * floor_rss and (jr.rss - rss_cur) >= DOMINANT * max(jr.rss - floor_rss, 1e-300):
-                lr = max(lr, _floor_lr(jr.rss, rss_cur, sigma, n_eff, n))
-            if lr <= chi2.ppf(1 - alpha, 1):
-                steps.append({"effect": c.key, "dropped": True, "rss_without": jr.rss, "rss_with": rss_cur})
-                values, rss_cur, res_cur = dict(jr.values), jr.rss, jr.residual
-                changed = True
-                break
-    for c in [c for c, v in values.items() if _at_nominal(c, v)]:
-        values.pop(c)
-        steps.append({"effect": c.key, "dropped": True, "reason": "fitted at its no-effect value"})
-    fits: list[Fit] = []
-    if values:
-        jf = refit(list(values), values, residual_of_vals)
-        if jf.rss > rss_cur * (1 + 1e-9):
-            jf = replace(jf, values=values, rss=rss_cur, residual=res_cur)
-        values, rss_cur, res_cur = dict(jf.values), jf.rss, jf.residual
-        status = jf.status
-        for c, v in values.items():
-            iv = jf.intervals.get(c)
-            fits.append(
-                Fit(
-                    c,
-                    v,
-                    float(np.sqrt(rss_cur / n)),
-                    rss_cur,
-                    n,
-                    bic(rss_cur, n, len(values)),
-                    bool(min(Scale(c).to(v), 1 - Scale(c).to(v)) < 1e-3),
-                    jf.n_evaluations,
-                    "joint refit",
-                    iv,
-                )
-            )
-    keys = {c.key for c in values}
-    ambiguous = [a for a in ambiguous if set(a.effects[0].split(" + ")) <= keys]
-    return _Selection(
-        values, tuple(fits), rss_cur, tuple(rounds), tuple(ambiguous), tuple(steps), why, status
-    )
-
-
-# fraction of the residual above the floor a look-ahead pair must explain: a search over pairs, from
-# several starts each, finds mimics (the real micromouse staircase without its bridge supply: an
-# amplifier saturation at 4.7 V and a 1.5x gain shape its coast-mode S-curve, 81 %, and leave 55x the
-# floor); the right pair on the bench rig explains 93 to 99 %
-LOOK_AHEAD_DROP = 0.9
-
-
-# far above the floor (RSS over FAR x the floor's) the residual is one smooth misfit with a handful of
-# effective samples; a step explaining at least DOMINANT of the excess is then judged on the floor's noise
-FAR, DOMINANT = 9.0, 0.5
-
-
-def _floor_lr(rss0: float, rss1: float, sigma: float, n_eff: float, n: int) -> float:
-    """The LR statistic of a step from ``rss0`` to ``rss1`` judged on the floor's noise ``sigma``."""
-    return (rss0 - rss1) / max(sigma**2, 1e-300) * n_eff / n
-
-
-def _look_ahead(values, firsts, pool, residual_of_vals, rss_cur, n, floor_rss, sigma, alpha, effective_n):
-    """Two effects that only explain the record together (a PWM bridge's coast makes a friction dead
-    band's S-curve; neither alone fits): each of ``firsts`` (the round's best single fits, the step
-    refused) and every other candidate of ``pool`` refitted jointly from a few starts across the
-    other's range (their valley is not where either 1-D fit stopped), the best pair tested as one
-    two-parameter step (the dominant-step rule on the floor, both effects away from their no-effect
-    values, and at least :data:`LOOK_AHEAD_DROP` of the excess explained).
-
-    Returns ``(joint fit or None, the look-ahead's fits, its steps, its look-alikes)``: a runner-up
-    pair of other effects within the 95 % LR quantile (2 degrees of freedom) that explains at least
-    90 % of what the best pair explains is reported as ambiguous with it.
-    """
-    taken = {c.plant_key or c.loop_key for c in values}
-    k = len(values) + 2
-    fits, joint = [], {}
-    for f1 in firsts:
-        first = f1.candidate
-        prov = {**values, first: f1.value}
-        for c in pool:
-            key = frozenset((first, c))
-            clash = (c.plant_key or c.loop_key) in taken | {first.plant_key or first.loop_key}
-            if c is first or key in joint or clash:
-                continue
-            sc = Scale(c)
-            best = None
-            for q in (0.3, 0.6, 0.95):
-                jf = refit(
-                    list(prov) + [c],
-                    {**prov, c: sc.back(q)},
-                    residual_of_vals,
-                    max_nfev=10 * k,
-                    intervals=False,
-                )
-                if best is None or jf.rss < best.rss:
-                    best = jf
-            joint[key] = (first, c, best)
-            how = f"joint with {first.key} = {best.values[first]:.4g}"
-            fits.append(
-                Fit(
-                    c,
-                    best.values[c],
-                    float(np.sqrt(best.rss / n)),
-                    best.rss,
-                    n,
-                    bic(best.rss, n, k),
-                    False,
-                    best.n_evaluations,
-                    how,
-                )
-            )
-    fits = tuple(sorted(fits, key=lambda f: f.rss))
-    ok = sorted(
-        (
-            (first, c, jf)
-            for first, c, jf in joint.values()
-            if not (_at_nominal(first, jf.values[first]) or _at_nominal(c, jf.values[c]))
-        ),
-        key=lambda p: p[2].rss,
-    )
-    if not ok:
-        return None, fits, [], []
-    first, second, start = ok[0]
-    # found together, neither came first: named in the ranking rule's order (the more common cause first)
-    first, second = sorted((first, second), key=lambda c: c.preference)
-    order = [*values, first, second]
-    jf = refit(order, {c: start.values[c] for c in order}, residual_of_vals, intervals=False)
-    if jf.rss > start.rss:
-        jf = replace(start, values={c: start.values[c] for c in order})
-    n_eff = effective_n(jf.residual)
-    drop = (rss_cur - jf.rss) / max(rss_cur - floor_rss, 1e-300)
-    lr = lr_statistic(rss_cur, jf.rss, n_eff)
-    threshold = chi2.ppf(1 - alpha, 2)
-    step = {
-        "effect": f"{first.key} + {second.key}",
-        "value": [jf.values[first], jf.values[second]],
-        "rss_before": rss_cur,
-        "rss_after": jf.rss,
-        "n_eff": n_eff,
-        "lr": lr,
-        "lr_threshold": threshold,
-        "excess_explained": drop,
-        "look_ahead": True,
-    }
-    if drop >= DOMINANT and lr <= threshold:
-        lr = step["lr_on_floor"] = _floor_lr(rss_cur, jf.rss, sigma, n_eff, n)
-    # a wider search than one step has a higher bar: the pair must carry nearly all of the excess, where
-    # the dominant single step needs half
-    step["accepted"] = bool(lr > threshold and drop >= LOOK_AHEAD_DROP)
-    if not step["accepted"] or any(_at_nominal(c, jf.values[c]) for c in (first, second)):
-        step["accepted"] = False
-        return None, fits, [step], []
-    alike = []
-    runner_up = next(((a, b, o) for a, b, o in ok[1:] if {a.key, b.key} != {first.key, second.key}), None)
-    if runner_up is not None:
-        a, b, other = runner_up
-        lr_alt = lr_statistic(other.rss, jf.rss, n_eff)
-        if lr_alt < chi2.ppf(0.95, 2) and other.rss - jf.rss <= 0.1 * max(rss_cur - jf.rss, 1e-300):
-            alike.append(
-                Ambiguity(
-                    (f"{first.key} + {second.key}", f"{a.key} + {b.key}"),
-                    lr_alt,
-                    "a record whose replays under the two pairs differ by more than the floor "
-                    "(another command sweep)",
-                    "named by the lower residual",
-                    decided_by="lower residual",
-                )
-            )
-    return jf, fits, [step], alike
-
-
-def _settle(alike, values, residual_of_vals, sigma, t_of, rule):
-    """The look-alike to name (the lowest in the ranking rule) and, for each other one, the fields of
-    its :class:`Ambiguity`: where the two fitted models' outputs part by more than twice the floor
-    (none: the record holds no sample that could tell them apart)."""
-    best = min(alike, key=lambda f: (f.candidate.preference, f.rss))
-    if len(alike) == 1:
-        return best, []
-    r0 = residual_of_vals({**values, best.candidate: best.value})
-    pairs = []
-    for other in alike:
-        if other is best:
-            continue
-        r1 = residual_of_vals({**values, other.candidate: other.value})
-        part = (
-            np.flatnonzero(np.abs(r1 - r0) > 2 * sigma) if np.all(np.isfinite(r1 - r0)) else np.zeros(0, int)
-        )
-        tt = t_of(part) if part.size else None
-        where = (float(tt[0]), float(tt[-1])) if part.size else None
-        pairs.append((other, {"rule": rule, "n_parting": int(part.size), "where": where}))
-    return best, pairs
-
-
-def _at_nominal(c: Candidate, v: float) -> bool:
-    s = Scale(c)
-    return abs(s.to(v) - s.to(c.nominal)) < 0.01
-
-
-def _unexplained(rms1, sigma, gate, best, fits) -> str:
-    """What a search that stopped above the floor did not show, and what to try (empty at the floor)."""
-    if not (np.isfinite(rms1) and rms1 > gate * sigma):
-        return ""
-    out = f"; unexplained: the replay stays {rms1 / max(sigma, 1e-300):.3g} x the floor {sigma:.3g} away"
-    if best is not None and np.isfinite(best.rms) and not any(f.candidate is best.candidate for f in fits):
-        fit = f"{best.effect} {best.parameter} = {best.value:.4g}"
-        out += f" (best further candidate reached RMS {best.rms:.3g}: {fit})"
-    return out + (
-        ", so the record holds an effect none of the candidates describes, or a nominal parameter "
-        "far off: this is a search result, not a proof of no effect; check the nominal gains and "
-        "time constants against the record, or add the effect (see the README's extending section)"
-    )
-
-
-def _verdict(fits, why, rms0, rms1, sigma, ambiguous, *, gate=float("inf"), best=None) -> str:
-    if not fits:
-        why = why or "no candidate effect improves the fit significantly"
-        return f"none found: {why} (RMS {rms0:.3g})" + _unexplained(rms1, sigma, gate, best, fits)
-    parts = []
-    for f in fits:
-        iv = f" [{f.interval[0]:.4g}, {f.interval[1]:.4g}]" if f.interval else ""
-        parts.append(f"{f.effect} ({f.where}) {f.parameter} = {f.value:.4g}{iv} {f.unit}")
-    out = "missing: " + "; ".join(parts) + f" (RMS {rms0:.3g} -> {rms1:.3g}, floor {sigma:.3g})"
-    for a in ambiguous:
-        part = "the two fits part nowhere in this record"
-        if a.n_parting:
-            w0, w1 = a.where
-            part = f"they part by over twice the floor on {a.n_parting} samples, {w0:.3g}-{w1:.3g} s"
-        out += (
-            f"; ambiguous between {' and '.join(a.effects)} ({a.effects[0]} {a.rule.split(' (')[0]}; "
-            f"{part}): to separate them, {a.separate_by}"
-        )
-    if ambiguous:
-        out += f" [{ambiguous[0].rule}]"
-    return out + _unexplained(rms1, sigma, gate, best, fits)
