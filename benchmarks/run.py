@@ -121,31 +121,31 @@ def bench_synthesis():
 
 
 def kim_robust_problem():
-    """examples/kim_robust.yaml as a :class:`RobustDelayedOutputProblem` (without the app layer)."""
+    """examples/kim_robust.yaml as a :class:`PlantSetProblem` (without the app layer)."""
     import yaml
 
     from servosynth.plants import KimParameters, kim_flexible_joint
     from servosynth.synthesis.delayed_output import DelayedOutputStructure
-    from servosynth.synthesis.robust import Requirements, RobustDelayedOutputProblem, plant_set_from_dict
+    from servosynth.synthesis.plant_set_design import DesignConstraints, PlantSet, PlantSetProblem
 
     d = yaml.safe_load((ROOT / "examples" / "kim_robust.yaml").read_text())
     m, r = d["method"], d["requirements"]
-    ps = plant_set_from_dict(
-        m["plant_set"],
-        base=kim_flexible_joint(),
-        build=kim_flexible_joint,
-        parameters=KimParameters().as_dict(),
+    section = m["plant_set"]
+    ps = PlantSet.over_parameter(
+        kim_flexible_joint,
+        section["parameter"],
+        KimParameters().as_dict(),
+        scale=tuple(section["scale"]),
+        n=section["n"],
     )
-    req = Requirements(
+    req = DesignConstraints(
         overshoot=r["overshoot"],
         settling_time=r["settling_time"],
         max_limit_cycle_amplitude=m["max_limit_cycle_amplitude"],
         limit_cycle_cut=m["limit_cycle_element"],
     )
     st = DelayedOutputStructure(d["sample_time"], m["h"], m["n_delays"], m["integrators"])
-    return RobustDelayedOutputProblem(
-        ps, st, np.diag(m["Q"]), m["R"], m["initial_condition"], req, m["objective"]
-    )
+    return PlantSetProblem(ps, st, np.diag(m["Q"]), m["R"], m["initial_condition"], req, m["objective"])
 
 
 def bench_robust():
@@ -155,10 +155,10 @@ def bench_robust():
 
     from servosynth.synthesis.delayed_output import DelayedOutputController
     from servosynth.synthesis.describing_function import predict_limit_cycles
-    from servosynth.synthesis.robust import step_figures
+    from servosynth.synthesis.plant_set_design import step_figures
 
     prob = kim_robust_problem()
-    r, T = prob.requirements, prob.structure.T
+    r, T = prob.constraints, prob.structure.T
     K0 = prob.members[prob.plant_set.nominal].solve(n_starts=1).controller.gains  # common start
     t0 = time.perf_counter()
     res = prob.solve(n_starts=1, initial_gains=K0)

@@ -24,7 +24,8 @@ from servosynth.plants.linear import LinearPlant
 from servosynth.results import DesignResult, Outcome, Requirement, VerificationResult, failed_requirements
 from servosynth.spec_base import StrictModel, VectorOrMatrix, as_array, as_matrix, check_psd, key_path
 from servosynth.synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
-from servosynth.synthesis.delayed_output_lq import DelayedOutputProblem, default_max_spectral_radius
+from servosynth.synthesis.lq_problem import DelayedOutputProblem
+from servosynth.synthesis.spectral_radius import default_max_spectral_radius
 
 MAX_LOOP_ORDER = 60
 """Largest closed-loop order (plant + integrators + delay line) of a spec: the cost is an N²×N² solve."""
@@ -67,19 +68,6 @@ class PlantSetSpec(StrictModel):
             if len(given) != 1:
                 raise ValueError("with parameter, give exactly one of scale, range, values")
         return self
-
-    def section(self) -> dict:
-        """The mapping :func:`servosynth.synthesis.robust.plant_set_from_dict` reads."""
-        if self.variants is not None:
-            vs = [{k: v for k, v in var.model_dump().items() if v is not None} for var in self.variants]
-            return {"variants": vs, "include_nominal": self.include_nominal}
-        out = {"parameter": self.parameter}
-        for k in ("scale", "range", "values"):
-            if getattr(self, k) is not None:
-                out[k] = list(getattr(self, k))
-        if self.values is None:
-            out["n"] = self.n
-        return out
 
 
 class DelayedOutputLQSpec(StrictModel):
@@ -268,12 +256,6 @@ _DESIGN_REQUIREMENTS = (
     "min_gain_margin_db",
     "min_phase_margin_deg",
 )
-# robust plant reports name margin checks by the quantity; the spec names them by the requirement
-_SPEC_NAME = {
-    "sensitivity_peak": "max_sensitivity",
-    "gain_margin_db": "min_gain_margin_db",
-    "phase_margin_deg": "min_phase_margin_deg",
-}
 
 
 def designs_for_requirements(spec) -> bool:
@@ -284,20 +266,26 @@ def designs_for_requirements(spec) -> bool:
 
 
 def plant_set(spec):
-    """The spec's :class:`~servosynth.synthesis.robust.PlantSet` (the nominal plant alone without one)."""
-    from servosynth.synthesis.robust import PlantSet, plant_set_from_dict
+    """The spec's :class:`~servosynth.synthesis.plant_set_design.PlantSet` (the nominal plant alone
+    without one)."""
+    from servosynth.synthesis.plant_set_design import PlantSet
 
     plant = spec.plant.build()
-    if spec.method.plant_set is None:
-        return PlantSet((plant,), ("nominal",), ({},), 0)
+    ps = spec.method.plant_set
+    if ps is None:
+        return PlantSet.single(plant)
     params = {p.name: p.value for p in spec.plant.parameters()}
 
     def build(**values):
         return spec.plant.with_parameters(**values).build()
 
     try:
-        return plant_set_from_dict(
-            spec.method.plant_set.section(), base=plant, build=build, parameters=params
+        if ps.variants is not None:
+            changes = [v.model_dump(include={"A", "B", "C"}, exclude_none=True) for v in ps.variants]
+            labels = [v.label for v in ps.variants]
+            return PlantSet.from_variants(plant, changes, labels=labels, include_base=ps.include_nominal)
+        return PlantSet.over_parameter(
+            build, ps.parameter, params, values=ps.values, scale=ps.scale, bounds=ps.range, n=ps.n
         )
     except ValueError as exc:
         raise InputError("method.plant_set", str(exc)) from None
@@ -305,13 +293,12 @@ def plant_set(spec):
 
 def robust_problem(spec):
     """The requirement-constrained problem of a spec over its plant set."""
-    from servosynth.synthesis.robust import Requirements as DesignRequirements
-    from servosynth.synthesis.robust import RobustDelayedOutputProblem
+    from servosynth.synthesis.plant_set_design import DesignConstraints, PlantSetProblem
 
     m, r = spec.method, spec.requirements
     prob, why = problem(spec)
     on = m.requirements_as_constraints
-    req = DesignRequirements(
+    req = DesignConstraints(
         overshoot=r.overshoot if on else None,
         settling_time=r.settling_time if on else None,
         max_spectral_radius=prob.max_spectral_radius,
@@ -322,7 +309,7 @@ def robust_problem(spec):
         min_phase_margin_deg=r.min_phase_margin_deg if on else None,
     )
     try:
-        rp = RobustDelayedOutputProblem(
+        rp = PlantSetProblem(
             plant_set(spec), prob.structure, prob.Q, m.R, m.initial_condition, req, m.objective
         )
     except ValueError as exc:
@@ -367,7 +354,7 @@ class _Report:
     requirements: dict
 
 
-def worst_requirements(reports, spec_names=_SPEC_NAME) -> dict:
+def worst_requirements(reports) -> dict:
     """Each requirement at its worst plant of a plant set (passed only when it holds at every plant)."""
     out = {}
     names = dict.fromkeys(k for rep in reports for k in rep.requirements)
@@ -376,7 +363,7 @@ def worst_requirements(reports, spec_names=_SPEC_NAME) -> dict:
         lower = checks[0][1].kind == "min"
         label, worst = (min if lower else max)(checks, key=lambda lc: lc[1].value)
         where = f"worst of {len(checks)} plants: {label}" if len(checks) > 1 else "linear sampled loop"
-        out[spec_names.get(k, k)] = Requirement(
+        out[k] = Requirement(
             float(worst.value),
             float(worst.limit),
             all(c.passed for _, c in checks),
@@ -591,7 +578,7 @@ class DelayedOutputLQ(Method):
 
     def _synth_robust(self, spec, t0) -> DesignResult:
         """The requirement-constrained design over the plant set (the nominal plant alone without one)."""
-        from servosynth.synthesis.robust import ACTIVE_TOL
+        from servosynth.synthesis.plant_set_design import ACTIVE_TOL
 
         m = spec.method
         rp, why = robust_problem(spec)
@@ -777,8 +764,8 @@ class DelayedOutputLQ(Method):
         requirements = self._nonlinear_requirements(spec, c, x, prob.loop.spectral_radius(c.gains))
         members = []
         if len(plants) > 1:
-            from servosynth.synthesis.delayed_output_lq import DelayedOutputProblem
-            from servosynth.synthesis.robust import RequirementCheck
+            from servosynth.synthesis.lq_problem import DelayedOutputProblem
+            from servosynth.synthesis.plant_set_design import RequirementCheck
 
             reports = []
             for label, par, p in zip(plants.labels, plants.parameters, plants.plants, strict=True):
@@ -801,7 +788,7 @@ class DelayedOutputLQ(Method):
                 )
                 checks = {k: RequirementCheck(q.value, q.limit, q.passed) for k, q in reqs.items()}
                 reports.append(_Report(label, checks))
-            requirements = worst_requirements(reports, {})
+            requirements = worst_requirements(reports)
         step, ramp = x["step"], x["ramp"]
         agreement = _prediction_agreement(predicted, lc, v.t_final, v.tail_fraction)
         return VerificationResult(

@@ -60,7 +60,7 @@ class Mutant:
 # fmt: off
 MUTANTS = [
     # -- tie-breaks, bounds and orderings
-    Mutant("coulomb_df_sign", "synthesis/describing_function.py",
+    Mutant("coulomb_df_sign", "synthesis/describing_function/elements.py",
            "    b = (sa + sb) ** 2 / np.pi", "    b = -(sa + sb) ** 2 / np.pi", DF,
            "sign flip of the stick-slip branch's quadrature part b of the Coulomb DF (eq 16)"),
     Mutant("delay_line_off_by_one", "synthesis/delayed_output.py",
@@ -80,10 +80,10 @@ MUTANTS = [
            "A0[n + m - 1, :n] = T * C", "A0[n + m - 1, :n] = C", KIM_DESIGN,
            "augmented design loop integrates the error without T"),
     # -- describing function
-    Mutant("coulomb_df_small_lambda_misprint", "synthesis/describing_function.py",
+    Mutant("coulomb_df_small_lambda_misprint", "synthesis/describing_function/elements.py",
            "a = 1.0 - 2.0 * lam**2", "a = 1.0 - lam**2", DF,
            "the paper's printed continuous-sliding branch a = 1 - λ² (papers' README: 1 - 2λ²)"),
-    Mutant("loeb_criterion_reversed", "synthesis/describing_function.py",
+    Mutant("loeb_criterion_reversed", "synthesis/describing_function/limit_cycles.py",
            "stable=bool(ds_dM.real < 0)", "stable=bool(ds_dM.real > 0)", DF,
            "Loeb's stability test of a predicted limit cycle reversed"),
     # -- simulate.py: stick-slip logic and the sample loop
@@ -125,14 +125,14 @@ MUTANTS = [
     Mutant("pdf_K_I_ignores_saturation", "synthesis/pid_pdf.py",
            "lo, hi = (mid, hi) if ok_os and ok_sat else (lo, mid)",
            "lo, hi = (mid, hi) if ok_os else (lo, mid)", NIK, "the K_I bisection forgets the torque limit"),
-    # -- robust_deterministic.py
-    Mutant("gamma1_with_plus_beta", "synthesis/robust_deterministic.py",
+    # -- robust_deterministic/
+    Mutant("gamma1_with_plus_beta", "synthesis/robust_deterministic/design_procedure.py",
            "G1 = (gamma0 / (1.0 - ib.beta), np.inf)", "G1 = (gamma0 / (1.0 + ib.beta), np.inf)", KANG,
            "Γ1 = γ0/(1 + β) instead of γ0/(1 − β)"),
-    Mutant("riccati_weight", "synthesis/robust_deterministic.py",
+    Mutant("riccati_weight", "synthesis/robust_deterministic/loop.py",
            "np.eye(m) / (2.0 * gamma0)", "np.eye(m) / gamma0", KANG,
            "eq (3.7) with γ0 instead of 2γ0 on K B̄ B̄ᵀ K"),
-    Mutant("digital_delay_not_propagated", "synthesis/robust_deterministic.py",
+    Mutant("digital_delay_not_propagated", "synthesis/robust_deterministic/loop.py",
            "Ga = Phi1 @ Gd", "Ga = Gd", KANG,
            "the held command's effect over the delay is not propagated to the end of the sample"),
 ]
@@ -213,7 +213,7 @@ APP = [
            "paper_type = SkipValidation[Union[papers + (type(None),)]] if papers else Any",
            "paper_type = Any", [C + "test_schema_names_every_method_plant_and_verification_field"],
            "the JSON Schema leaves the paper section untyped"),
-    Mutant("df_zero_level_not_guarded", "synthesis/describing_function.py",
+    Mutant("df_zero_level_not_guarded", "synthesis/describing_function/limit_cycles.py",
            "    if F <= 0.0:  # no Coulomb force", "    if F < 0.0:  # no Coulomb force",
            [C + "test_verify_and_tune_without_friction_force"],
            "the DF root solve runs on a zero friction level"),

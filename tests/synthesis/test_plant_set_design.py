@@ -11,15 +11,10 @@ import yaml
 
 from servosynth.plants import KimParameters, LinearPlant, kim_flexible_joint
 from servosynth.synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
-from servosynth.synthesis.delayed_output_lq import DelayedOutputProblem
 from servosynth.synthesis.describing_function import predict_limit_cycles
-from servosynth.synthesis.robust import (
-    Requirements,
-    RobustDelayedOutputProblem,
-    StepResponse,
-    plant_set_from_dict,
-    step_figures,
-)
+from servosynth.synthesis.lq_problem import DelayedOutputProblem
+from servosynth.synthesis.plant_set_design import DesignConstraints, PlantSet, PlantSetProblem, step_figures
+from servosynth.synthesis.plant_set_design.blocks import StepSamples
 from servosynth.verification.checks import detect_limit_cycle, step_metrics
 
 EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
@@ -31,23 +26,25 @@ def _structure(d):
     return DelayedOutputStructure(d["sample_time"], m["h"], m["n_delays"], m["integrators"])
 
 
-def kim_problem(**req_changes) -> RobustDelayedOutputProblem:
+def kim_problem(**req_changes) -> PlantSetProblem:
     """examples/kim_robust.yaml as a problem, built without the app layer."""
     m, r = ROBUST["method"], ROBUST["requirements"]
-    ps = plant_set_from_dict(
-        m["plant_set"],
-        base=kim_flexible_joint(),
-        build=kim_flexible_joint,
-        parameters=KimParameters().as_dict(),
+    section = m["plant_set"]
+    ps = PlantSet.over_parameter(
+        kim_flexible_joint,
+        section["parameter"],
+        KimParameters().as_dict(),
+        scale=tuple(section["scale"]),
+        n=section["n"],
     )
-    req = Requirements(
+    req = DesignConstraints(
         overshoot=r["overshoot"],
         settling_time=r["settling_time"],
         max_limit_cycle_amplitude=m["max_limit_cycle_amplitude"],
         limit_cycle_cut=m["limit_cycle_element"],
     )
     req = replace(req, **req_changes)
-    return RobustDelayedOutputProblem(
+    return PlantSetProblem(
         ps, _structure(ROBUST), np.diag(m["Q"]), m["R"], m["initial_condition"], req, m["objective"]
     )
 
@@ -124,12 +121,10 @@ def test_conflicting_requirements_are_reported_as_a_search_result_with_the_bindi
     d = yaml.safe_load((EXAMPLES / "dc_motor_servo.yaml").read_text())
     p, m = d["plant"], d["method"]
     base = LinearPlant(np.array(p["A"]), np.array(p["B"]), np.array(p["C"]))
-    ps = plant_set_from_dict({"variants": []}, base=base)
+    ps = PlantSet.single(base)
     # settled within two samples and no overshoot: beyond a 2-delay output feedback
-    req = Requirements(overshoot=0.01, settling_time=2 * d["sample_time"], max_spectral_radius=0.96)
-    res = RobustDelayedOutputProblem(ps, _structure(d), np.diag(m["Q"]), m["R"], "relaxed", req).solve(
-        n_starts=1
-    )
+    req = DesignConstraints(overshoot=0.01, settling_time=2 * d["sample_time"], max_spectral_radius=0.96)
+    res = PlantSetProblem(ps, _structure(d), np.diag(m["Q"]), m["R"], "relaxed", req).solve(n_starts=1)
     assert not res.success and not res.feasible and res.compromise
     assert res.verdict.startswith("found no gains meeting every requirement")
     assert "not a proof" in res.verdict
@@ -146,17 +141,16 @@ def test_linear_plant_set_of_inertia_variants():
 
     def variant(s):  # J omega' = -(b + Kt Kb / R) omega + Kt / R u, J = s * 1e-4
         return {
-            "label": f"J x {s}",
             "A": [[0, 1], [0, -(1e-5 + 0.05**2 / 2) / (s * 1e-4)]],
             "B": [0, 0.05 / (2 * s * 1e-4)],
         }
 
-    ps = plant_set_from_dict({"variants": [variant(0.7), variant(1.3)]}, base=base)
+    ps = PlantSet.from_variants(base, [variant(0.7), variant(1.3)], labels=["J x 0.7", "J x 1.3"])
     assert ps.labels == ("nominal", "J x 0.7", "J x 1.3")
-    req = Requirements(
+    req = DesignConstraints(
         overshoot=d["requirements"]["overshoot"], settling_time=d["requirements"]["settling_time"]
     )
-    prob = RobustDelayedOutputProblem(ps, _structure(d), np.diag(m["Q"]), m["R"], "relaxed", req, "worst")
+    prob = PlantSetProblem(ps, _structure(d), np.diag(m["Q"]), m["R"], "relaxed", req, "worst")
     res = prob.solve(n_starts=1)
     assert res.success, res.verdict
     for rep in res.plants:
@@ -168,9 +162,9 @@ def test_linear_plant_set_of_inertia_variants():
     )
     y = prob.members[0].loop.step_response(single.controller.gains, 2000)
     assert step_figures(y, d["sample_time"], 0.02)[1] > d["requirements"]["settling_time"]
-    mean = RobustDelayedOutputProblem(
-        ps, _structure(d), np.diag(m["Q"]), m["R"], "relaxed", req, "mean"
-    ).solve(n_starts=1)
+    mean = PlantSetProblem(ps, _structure(d), np.diag(m["Q"]), m["R"], "relaxed", req, "mean").solve(
+        n_starts=1
+    )
     assert mean.success and mean.objective_value <= np.mean([r.cost for r in res.plants]) * (1 + 1e-9)
 
 
@@ -186,7 +180,7 @@ def test_step_response_derivatives_equal_casadi_ad():
         ca.DM(loop.C).T, step.mapaccum("acc", n)(ca.MX.zeros(loop.A0.shape[0]), ca.repmat(K, 1, n))
     ).T
     lam = np.random.default_rng(1).normal(size=n)
-    sr = StepResponse(loop, n)
+    sr = StepSamples(loop, n)
     assert np.allclose(sr.value(K0), loop.step_response(K0, n + 1)[1:], atol=1e-13)
     assert np.allclose(
         sr.jacobian(K0), np.asarray(ca.Function("j", [K], [ca.jacobian(y, K)])(K0)), atol=1e-12
@@ -216,21 +210,35 @@ def test_pareto_front_trades_cost_for_limit_cycle():
     assert pts[-1].worst_M1 < ROBUST["method"]["max_limit_cycle_amplitude"] < pts[0].worst_M1
 
 
-def test_plant_set_section_errors_name_the_field():
-    base = kim_flexible_joint()
-    with pytest.raises(ValueError, match="plant_set.parameter 'Jx'"):
-        plant_set_from_dict(
-            {"parameter": "Jx", "scale": [0.5, 1]},
-            base=base,
-            build=kim_flexible_joint,
-            parameters=KimParameters().as_dict(),
-        )
-    with pytest.raises(ValueError, match="exactly one of scale, range, values"):
-        plant_set_from_dict(
-            {"parameter": "J"}, base=base, build=kim_flexible_joint, parameters=KimParameters().as_dict()
-        )
-    with pytest.raises(ValueError, match=r"variants\[0\]: unknown keys \['D'\]"):
-        plant_set_from_dict({"variants": [{"D": 1}]}, base=base)
+def test_plant_set_constructors_say_what_is_wrong():
+    base, params = kim_flexible_joint(), KimParameters().as_dict()
+    with pytest.raises(ValueError, match="'Jx' is not a parameter of this plant"):
+        PlantSet.over_parameter(kim_flexible_joint, "Jx", params, scale=(0.5, 1))
+    with pytest.raises(ValueError, match="exactly one of values, scale, bounds"):
+        PlantSet.over_parameter(kim_flexible_joint, "J", params)
+    with pytest.raises(ValueError, match="exactly one of values, scale, bounds"):
+        PlantSet.over_parameter(kim_flexible_joint, "J", params, values=[0.2], bounds=(0.1, 0.3))
+    with pytest.raises(ValueError, match="J values must be positive"):
+        PlantSet.over_parameter(kim_flexible_joint, "J", params, values=[0.2, -0.1])
+    with pytest.raises(ValueError, match="n >= 2"):
+        PlantSet.over_parameter(kim_flexible_joint, "J", params, bounds=(0.1, 0.3), n=1)
+    with pytest.raises(ValueError, match=r"variants\[0\]: only A, B, C can vary, got \['D'\]"):
+        PlantSet.from_variants(base, [{"D": 1}])
+    with pytest.raises(ValueError, match="2 labels for 1 variants"):
+        PlantSet.from_variants(base, [{"B": base.B}], labels=["a", "b"])
+
+
+def test_plant_set_over_values_and_bounds_names_the_nominal():
+    params = KimParameters().as_dict()
+    by_values = PlantSet.over_parameter(
+        kim_flexible_joint, "J", params, values=[0.2, 0.31, 0.4], unit="kg m2"
+    )
+    assert by_values.nominal == 1 and by_values.labels[1] == "J = 0.31 kg m2 (1.03 x nominal)"
+    by_bounds = PlantSet.over_parameter(kim_flexible_joint, "J", params, bounds=(0.15, 0.3), n=4)
+    assert [p["J"] for p in by_bounds.parameters] == pytest.approx([0.15, 0.2, 0.25, 0.3])
+    assert by_bounds.nominal == 3
+    variants = PlantSet.from_variants(kim_flexible_joint(), [{}, {}], labels=[None, "b"], include_base=False)
+    assert variants.labels == ("variant 1", "b") and variants.parameters[1] == {"variant": 1, "changed": []}
 
 
 @pytest.mark.slow
@@ -238,10 +246,12 @@ def test_margins_at_the_plant_input_are_met_through_the_sensitivity_peak_they_im
     d = yaml.safe_load((EXAMPLES / "dc_motor_servo.yaml").read_text())
     p, m = d["plant"], d["method"]
     base = LinearPlant(np.array(p["A"]), np.array(p["B"]), np.array(p["C"]))
-    req = Requirements(overshoot=0.1, settling_time=0.5, min_gain_margin_db=10.0, min_phase_margin_deg=50.0)
+    req = DesignConstraints(
+        overshoot=0.1, settling_time=0.5, min_gain_margin_db=10.0, min_phase_margin_deg=50.0
+    )
     assert req.sensitivity_bound() == pytest.approx(1 / (2 * np.sin(np.radians(25))))  # PM is the tighter
-    prob = RobustDelayedOutputProblem(
-        plant_set_from_dict({"variants": []}, base=base),
+    prob = PlantSetProblem(
+        PlantSet.single(base),
         _structure(d),
         np.diag(m["Q"]),
         m["R"],
@@ -253,4 +263,4 @@ def test_margins_at_the_plant_input_are_met_through_the_sensitivity_peak_they_im
     mg = res.plants[0].margins
     assert mg["gain_margin_db"] >= 10.0 and mg["phase_margin_deg"] >= 50.0
     assert mg["sensitivity_peak"] <= req.sensitivity_bound() * (1 + 1e-3)  # grid rows vs exact peak
-    assert res.plants[0].requirements["phase_margin_deg"].kind == "min"
+    assert res.plants[0].requirements["min_phase_margin_deg"].kind == "min"
