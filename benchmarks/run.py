@@ -42,7 +42,7 @@ def _best(fn, repeat=3):
 def _kim():
     import yaml
 
-    from servosynth.methods import delayed_output_lq as m
+    from servosynth.methods.delayed_output_lq import problems as m
     from servosynth.spec import parse_spec
 
     data = yaml.safe_load((ROOT / "examples" / "kim_flexible_joint.yaml").read_text())

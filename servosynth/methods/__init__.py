@@ -1,6 +1,7 @@
 """Registry of design methods: ``method.kind`` -> one :class:`~servosynth.methods.base.Method` object.
 
-Adding a method is one file with a ``Method`` subclass and one line in ``_BUNDLED`` (or a call to
+Adding a method is one package ``methods/<kind>/`` (``spec.py``: its spec sections, ``method.py``: the
+``Method`` subclass, ``report.py``: its report sections) and one line in ``_BUNDLED`` (or a call to
 :func:`register` from your own code). Every bundled method is imported with this package, so a method
 that lacks a part fails here, naming the part.
 """
@@ -14,9 +15,9 @@ from servosynth.methods.base import METRICS, Method
 __all__ = ["METRICS", "Method", "get", "methods", "register"]
 
 _BUNDLED = (
-    "servosynth.methods.delayed_output_lq:DelayedOutputLQ",
-    "servosynth.methods.robust_deterministic:RobustDeterministic",
-    "servosynth.methods.pid_pdf:PidPdf",
+    "servosynth.methods.delayed_output_lq.method:DelayedOutputLQ",
+    "servosynth.methods.robust_deterministic.method:RobustDeterministic",
+    "servosynth.methods.pid_pdf.method:PidPdf",
 )
 _REGISTRY: dict[str, Method] = {}
 

@@ -1,7 +1,7 @@
 """The shape of a design method: one class owning its spec section, synthesis, verification, sweeps, report.
 
-In the spirit of cvxpy's solver interfaces (one file per solver, one base class), every method is a
-subclass of :class:`Method` in a file of its own, registered by one line in
+In the spirit of cvxpy's solver interfaces (one module per solver, one base class), every method is a
+subclass of :class:`Method` in a package of its own, registered by one line in
 :mod:`servosynth.methods`. The command line, the report and the sweep ask the method; none of them
 branches on its name. A subclass that lacks a part fails when the package is imported, naming the part.
 """

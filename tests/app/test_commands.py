@@ -152,7 +152,7 @@ def test_tune_limit_cycle_on_an_unstable_loop_says_so_and_exits_1(tmp_path):
 
 
 def test_tune_limit_cycle_needs_a_method_with_that_step(tmp_path):
-    from servosynth.methods.robust_deterministic import GAIN_NAMES
+    from servosynth.methods.robust_deterministic.method import GAIN_NAMES
 
     spec = EXAMPLES / "kang_scara.yaml"
     gains = _gains_file(tmp_path / "g.json", dict.fromkeys(GAIN_NAMES, 1.0))

@@ -1,22 +1,15 @@
-"""Method ``pid_pdf``: PID by pole placement against pseudo-derivative feedback under torque saturation.
-
-I. Ž. Nikolić, I. Milivojević, "Application of Pseudo-Derivative Feedback in Industrial Robots
-Controllers", Facta Universitatis 2(8), 1998: per-joint PID (eqs 14-19) and PDF (eqs 23-29) on the
-RzRyRy robot's DC-motor joints, PDF K_I limited by the motor torque saturation.
-"""
+"""The ``pid_pdf`` method: per-joint PID and PDF designs, the coupled robot's steps, sweep points."""
 
 from __future__ import annotations
 
 import time
-from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import Field, PositiveFloat
 
 from servosynth.errors import DesignFailure, InputError
 from servosynth.methods.base import Method
+from servosynth.methods.pid_pdf.spec import PidPdfPaper, PidPdfSpec
 from servosynth.results import DesignResult, Outcome, Requirement, VerificationResult
-from servosynth.spec_base import StrictModel
 from servosynth.synthesis.pid_pdf import (
     design_joint,
     pdf_K_I_schedule,
@@ -26,80 +19,7 @@ from servosynth.synthesis.pid_pdf import (
 )
 
 
-class SinusoidSpec(StrictModel):
-    amplitude: float = Field(np.pi / 12, gt=0, description="rad")
-    omega: float = Field(2 * np.pi, gt=0, description="rad/s")
-    t_final: float = Field(3.0, gt=0, description="s")
-
-
-class PidPdfSpec(StrictModel):
-    """PID by pole placement (eqs 14-19) and PDF (eqs 23-29) per joint; K_I by bisection."""
-
-    kind: Literal["pid_pdf"]
-    step: float = Field(1.0, gt=0, description="design step, rad")
-    zeta: float = Field(1.0, gt=0, description="PID damping at J_ef max")
-    p3_factor: float = Field(6.0, gt=0, description="p3 = p3_factor ζ ω_n")
-    K_theta: float = Field(1.0, gt=0, description="potentiometer constant, V/rad")
-    theta_d_max: float = Field(np.pi / 2, gt=0, description="largest step for eq (27), rad")
-    K_D1_factor: float = Field(8.0, gt=0, description="c of K_D1 = c M_max R / (K_i θ_d max)")
-    zeta_i: float = Field(0.707, gt=0, description="inner-loop damping, eq (28)")
-    overshoot_tol: float = Field(1e-3, ge=0, description="'no overshoot' limit, fraction of the step")
-    schedule_steps: list[PositiveFloat] = Field(
-        default_factory=lambda: [0.25, 0.5, 0.75, 1.0, 1.25, 1.5], min_length=1, description="rad"
-    )
-    gravity_feedforward: bool = False
-    gripper: bool = Field(True, description="also design joint 4 (gripper segment) for PDF")
-    sinusoid: SinusoidSpec = Field(default_factory=SinusoidSpec)
-    t_final: float = Field(15.0, gt=0, description="coupled step simulations, s")
-    coupled_K_I_with_gripper: bool = Field(
-        True, description="run that sweep on the robot with the gripper segment (the Table 2 setting)"
-    )
-    coupled_schedule_steps: list[PositiveFloat] | None = Field(
-        None, min_length=1, description="verify: K_I schedule on the coupled robot at these steps, rad (slow)"
-    )
-    nlp_cross_check: bool = Field(True, description="also solve the K_I problem as a CasADi NLP")
-    coupled_K_I: bool = Field(
-        True, description="refine K_I of joints 1-3 by bisection on the coupled robot's step (one sweep)"
-    )
-
-
-class GainLists(StrictModel):
-    """Section 3's PID gains, one per joint (joints 1-3)."""
-
-    K_P: list[PositiveFloat] | None = Field(None, max_length=3)
-    K_I: list[PositiveFloat] | None = Field(None, max_length=3)
-    K_D: list[PositiveFloat] | None = Field(None, max_length=3)
-
-
-class PdfLists(StrictModel):
-    """Table 2's PDF gains, one per joint (joint 4 is the gripper segment)."""
-
-    K_I: list[PositiveFloat] | None = Field(None, max_length=4)
-    K_D1: list[PositiveFloat] | None = Field(None, max_length=4)
-    K_D2: list[PositiveFloat] | None = Field(None, max_length=4)
-
-
-class PidPdfTolerances(StrictModel):
-    pid: float = Field(0.02, gt=0, description="relative, PID gains and ω_n")
-    pdf_K_D: float = Field(0.02, gt=0, description="relative, PDF K_D1 and K_D2")
-    pdf_K_I_joints_1_4: float = Field(0.10, gt=0, description="relative, PDF K_I of the joints it holds")
-    pdf_K_I_joints: list[Annotated[int, Field(ge=1, le=4)]] = Field(
-        default_factory=lambda: [1, 4],
-        description="joints (1-based) whose PDF K_I is held to the tolerance; the others are shown for "
-        "information (see examples/nikolic_rzryry.md)",
-    )
-
-
-class PidPdfPaper(StrictModel):
-    """Values Nikolić and Milivojević print: section 3's PID gains and ω_n, Table 2's PDF gains, per joint."""
-
-    omega_n: list[PositiveFloat] | None = Field(None, max_length=3, description="rad/s, per joint")
-    pid: GainLists = Field(default_factory=GainLists)
-    pdf: PdfLists = Field(default_factory=PdfLists)
-    tolerances: PidPdfTolerances = Field(default_factory=PidPdfTolerances)
-
-
-def _joints(spec):
+def joint_models(spec):
     """Joint models: joints 1-3 on the three-segment robot, joint 4 on the robot with the gripper."""
     m = spec.method
     q0 = np.asarray(spec.plant.start_pose, float)
@@ -128,7 +48,7 @@ def _design_kwargs(m):
 def _synth(spec) -> dict:
     m = spec.method
     t0 = time.perf_counter()
-    joints = _joints(spec)
+    joints = joint_models(spec)
     t_models = time.perf_counter() - t0
     out_joints, gains, timings, rows = [], {}, {"joint_models": t_models}, []
     worst_re = -np.inf
@@ -290,7 +210,7 @@ def _summary(result: dict) -> str:
     return "\n".join(lines)
 
 
-def _gain_arrays(gains_json, names):
+def gain_arrays(gains_json, names):
     g = gains_json["gains"] if "gains" in gains_json else gains_json
     try:
         pid = [np.array([g[f"{n}.pid.{k}"] for n in names]) for k in ("K_P", "K_I", "K_D")]
@@ -306,7 +226,7 @@ def _verify(spec, gains_json: dict) -> dict:
 
     m = spec.method
     robot = spec.plant.build()
-    pid, pdf = _gain_arrays(gains_json, robot.joint_names)
+    pid, pdf = gain_arrays(gains_json, robot.joint_names)
     q0 = np.asarray(spec.plant.start_pose, float)
     res = check_claims(
         robot, pid, pdf, q0, q0 + m.step, m.t_final, m.K_theta, m.gravity_feedforward, m.overshoot_tol
@@ -315,7 +235,7 @@ def _verify(spec, gains_json: dict) -> dict:
         from servosynth.verification.nikolic import gripper_tracking
 
         rg = spec.plant.build(gripper=True)
-        pid4, pdf4 = _gain_arrays(gains_json, rg.joint_names)
+        pid4, pdf4 = gain_arrays(gains_json, rg.joint_names)
         res["gripper_sinusoid"] = gripper_tracking(
             rg,
             pdf4,
@@ -331,7 +251,7 @@ def _verify(spec, gains_json: dict) -> dict:
 
         with_g = m.gripper and m.coupled_K_I_with_gripper
         rs = spec.plant.build(gripper=with_g)
-        pid_s, pdf_s = _gain_arrays(gains_json, rs.joint_names)
+        pid_s, pdf_s = gain_arrays(gains_json, rs.joint_names)
         qs = np.zeros(rs.n_joints)
         qs[:3] = q0
         servos = pdf_servos(rs, *pdf_s, qs, m.K_theta, m.gravity_feedforward)
@@ -439,7 +359,7 @@ class PidPdf(Method):
 
         md = spec.method
         robot = spec.plant.build()
-        _, pdf = _gain_arrays(gains, robot.joint_names)
+        _, pdf = gain_arrays(gains, robot.joint_names)
         q0 = np.asarray(spec.plant.start_pose, float)
         q1 = q0 + md.step
         servos = pdf_servos(robot, *pdf, q0, md.K_theta, md.gravity_feedforward)
@@ -467,225 +387,11 @@ class PidPdf(Method):
         }
 
     def report_sections(self, spec, design, ctx) -> list:
-        return _report_sections(self, spec, design, ctx)
+        from servosynth.methods.pid_pdf.report import report_sections
+
+        return report_sections(self, spec, design, ctx)
 
     def paper_rows(self, spec, design, ctx) -> list:
-        return _paper_rows(spec, design, ctx)
+        from servosynth.methods.pid_pdf.report import paper_rows
 
-
-# -- report sections ------------------------------------------------------------------------------
-
-
-def _report_sections(method, spec, design, ctx) -> list:
-    import matplotlib.pyplot as plt
-
-    from servosynth.blocks import Figure, Section, bode, fig_png, requirements_table, table, timings_table
-
-    result = design.to_json()
-    joints = result.get("joints", [])
-    models = {j.name: j for j in _joints(spec)}
-    w = np.geomspace(1e-2, 1e3, 400)
-    rows, systems = [], []
-    for jr in joints:
-        jm = models.get(jr["name"])
-        if jm is None:
-            continue
-        J = jr["J_ef"][1]
-        den = [J, jr["B_ef"] + jr["b"], 0.0]
-        rows.append(
-            (
-                jr["name"],
-                jr["motor"],
-                jr["J_ef"][0],
-                J,
-                jr["B_ef"],
-                jr["b"],
-                ", ".join(f"{p:.4g}" for p in np.roots(den)),
-            )
-        )
-        systems.append(
-            (f"{jr['name']} at J_ef max", lambda s, jm=jm, den=den: complex(jm.gain / np.polyval(den, s)))
-        )
-    out = [
-        Section(
-            "Plant",
-            (
-                "Motor-side joint models (motor, gear, reflected link inertia); "
-                "the simulations use the coupled robot.",
-                table(
-                    (
-                        "joint",
-                        "motor",
-                        "J_ef min",
-                        "J_ef max (kg·m²)",
-                        "B_ef (N·m·s/rad)",
-                        "b",
-                        "poles at J_ef max (1/s)",
-                    ),
-                    rows,
-                ),
-                Figure(
-                    fig_png(bode(systems, w, "Joint frequency response (volts → rad)")),
-                    "Joint frequency responses",
-                ),
-            ),
-        )
-    ]
-    gp = spec.paper
-    grows = []
-    for i, jr in enumerate(joints):
-        for kind in ("pid", "pdf"):
-            for k, v in jr.get(kind, {}).items():
-                lst = None
-                if gp is not None:
-                    lst = gp.omega_n if k == "omega_n" else getattr(getattr(gp, kind), k, None)
-                grows.append((jr["name"], kind.upper(), k, v, lst[i] if lst and i < len(lst) else None))
-    nlp = [
-        (
-            jr["name"],
-            (jr.get("pdf_K_I_nlp") or {}).get("K_I"),
-            (jr.get("pdf_K_I_nlp") or {}).get("status"),
-            jr.get("pdf_K_I_limit"),
-        )
-        for jr in joints
-    ]
-    schedules = [
-        table(
-            ("step (rad)", "scheduled K_I", "overshoot with fixed K_I", "overshoot scheduled"),
-            list(
-                zip(
-                    *(
-                        jr["K_I_schedule"][k]
-                        for k in ("steps_rad", "K_I", "fixed_K_I_overshoot", "scheduled_overshoot")
-                    ),
-                    strict=True,
-                )
-            ),
-            f"{jr['name']}: K_I schedule over the step size",
-        )
-        for jr in joints
-        if jr.get("K_I_schedule")
-    ]
-    out.append(
-        Section(
-            "Design result",
-            (
-                f"Status: {result.get('status')} (outcome {result['outcome']}).",
-                table(("joint", "controller", "gain", "servosynth", "paper"), grows),
-                table(
-                    ("joint", "K_I by NLP", "NLP status", "K_I limited by"),
-                    nlp,
-                    "PDF K_I cross-check (CasADi NLP)",
-                ),
-                *schedules,
-                *[f"Note: {n}" for n in result.get("notes", [])],
-                f"Control law: {result['control_law']}",
-                timings_table(result.get("timings_s", {})),
-            ),
-        )
-    )
-    lin_rows = [
-        (
-            jr["name"],
-            tag,
-            d["pid"]["overshoot"],
-            d["pdf"]["overshoot"],
-            d["pid"]["settling_time_s"],
-            d["pdf"]["settling_time_s"],
-        )
-        for jr in joints
-        for tag, d in jr.get("single_joint_linear", {}).items()
-    ]
-    blocks = [
-        table(
-            ("joint", "inertia", "PID overshoot", "PDF overshoot", "PID settling (s)", "PDF settling (s)"),
-            lin_rows,
-            "single-joint linear loops",
-        )
-    ]
-    if not ctx["quick"]:
-        from servosynth.verification.nikolic import pdf_servos, pid_servos, simulate_step
-
-        md = spec.method
-        robot = spec.plant.build()
-        pid, pdf = _gain_arrays(design.gains, robot.joint_names)
-        q0 = np.asarray(spec.plant.start_pose, float)
-        q1 = q0 + md.step
-        fig, axes = plt.subplots(robot.n_joints, 1, figsize=(8, 2.2 * robot.n_joints), sharex=True)
-        axes = np.atleast_1d(axes)
-        mrows = []
-        for kind, make, g in (("PID", pid_servos, pid), ("PDF", pdf_servos, pdf)):
-            sv = make(robot, *g, q0, md.K_theta, md.gravity_feedforward)
-            sol, sm = simulate_step(
-                robot, sv, q0, q1, md.t_final, output_dt=md.t_final / 1500, rtol=1e-6, atol=1e-8
-            )
-            for i, ax in enumerate(axes):
-                ax.plot(sol.t, sol.q[:, i], label=kind)
-                ax.set_ylabel(f"{robot.joint_names[i]} (rad)")
-            for i in range(robot.n_joints):
-                mrows.append(
-                    (
-                        robot.joint_names[i],
-                        kind,
-                        sm.overshoot[i],
-                        sm.settling_time[i],
-                        sm.peak_torque_ratio[i],
-                    )
-                )
-        axes[0].legend(fontsize=8)
-        axes[0].set_title(f"coupled robot, {md.step:g} rad step of every joint, torque saturation")
-        axes[-1].set_xlabel("t (s)")
-        blocks.append(Figure(fig_png(fig), "PID versus PDF on the coupled robot"))
-        blocks.append(
-            table(
-                ("joint", "controller", "overshoot", "2 % settling (s)", "peak |M| / M_max"),
-                sorted(mrows),
-                "coupled nonlinear robot",
-            )
-        )
-    else:
-        blocks.append("Quick report: the coupled-robot simulations were skipped (`--quick`).")
-    out.append(Section("PID versus PDF: linear and nonlinear responses", tuple(blocks)))
-    out.append(
-        Section("Requirement checklist", (requirements_table([("design", result.get("requirements"))]),))
-    )
-    return out
-
-
-def _paper_rows(spec, design, ctx) -> list:
-    from servosynth.blocks import PaperRow, relative_row
-
-    p = spec.paper
-    tol = p.tolerances
-    rows = []
-    for i, jr in enumerate(design.to_json().get("joints", [])):
-        n = jr["name"]
-        for k in ("K_P", "K_I", "K_D"):
-            lst = getattr(p.pid, k)
-            if lst and i < len(lst):
-                note = (
-                    "paper's ω_n3 is inconsistent with its joint-3 gains (papers' README)" if i == 2 else ""
-                )
-                rows.append(relative_row(f"{n} PID {k}", lst[i], jr["pid"][k], tol.pid, note))
-        if p.omega_n and i < len(p.omega_n):
-            rows.append(relative_row(f"{n} PID ω_n", p.omega_n[i], jr["pid"]["omega_n"], tol.pid))
-        for k in ("K_D1", "K_D2"):
-            lst = getattr(p.pdf, k)
-            if lst and i < len(lst):
-                rows.append(relative_row(f"{n} PDF {k}", lst[i], jr["pdf"][k], tol.pdf_K_D))
-        lst = p.pdf.K_I
-        if lst and i < len(lst):
-            if i + 1 in tol.pdf_K_I_joints:
-                rows.append(relative_row(f"{n} PDF K_I", lst[i], jr["pdf"]["K_I"], tol.pdf_K_I_joints_1_4))
-            else:
-                rows.append(
-                    PaperRow(
-                        f"{n} PDF K_I",
-                        lst[i],
-                        jr["pdf"]["K_I"],
-                        "—",
-                        "info",
-                        "not reproduced with our models; see examples/nikolic_rzryry.md",
-                    )
-                )
-    return rows
+        return paper_rows(spec, design, ctx)

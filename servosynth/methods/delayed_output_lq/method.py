@@ -1,0 +1,672 @@
+"""The ``delayed_output_lq`` method: check, synth, verify, sweep points and ``tune-limit-cycle`` (Kim)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from servosynth.errors import DesignFailure, InputError
+from servosynth.methods.base import Method
+from servosynth.methods.delayed_output_lq.problems import (
+    SPECTRAL_RADIUS_MEANING,
+    LabelledChecks,
+    control_law,
+    controller_from,
+    designs_for_requirements,
+    evaluate_gains,
+    linear_requirements,
+    plant_set,
+    problem,
+    robust_problem,
+    simulate_loop,
+    structure,
+    structure_json,
+    worst_requirements,
+)
+from servosynth.methods.delayed_output_lq.spec import DelayedOutputLQSpec, DelayedOutputPaper
+from servosynth.plant_specs.base import Factor
+from servosynth.plants.linear import LinearPlant
+from servosynth.results import DesignResult, Outcome, Requirement, VerificationResult, failed_requirements
+from servosynth.spec_base import as_array, as_matrix, check_psd, key_path
+from servosynth.synthesis.delayed_output import DelayedOutputController
+
+MAX_LOOP_ORDER = 60
+"""Largest closed-loop order (plant + integrators + delay line) of a spec: the cost is an N²×N² solve."""
+
+
+def _prediction_agreement(predicted: list[dict], simulated, t_final: float, tail_fraction: float) -> str:
+    """What to make of a stable predicted cycle the simulated tail does not show (empty otherwise)."""
+    stable = [p for p in predicted if p["stable"]]
+    if not stable or simulated.present:
+        return ""
+    p = min(stable, key=lambda p: p["omega"])
+    period = 2 * np.pi / p["omega"]
+    tail_s = t_final * tail_fraction
+    if period > tail_s / 2:  # the tail must hold two periods for the detector to see one
+        return (
+            f"the stable cycle predicted at {p['element']} ({period:.3g} s period) cannot show in the "
+            f"{tail_s:.3g} s tail the simulation checks; raise verification.t_final to "
+            f"{2 * period / tail_fraction:.3g} s to test it"
+        )
+    return (
+        f"the stable cycle predicted at {p['element']} ({period:.3g} s period) does not appear in the "
+        "simulated tail: the describing function assumes a sinusoidal slip that never sticks, and the "
+        "simulated friction sticks"
+    )
+
+
+class DelayedOutputLQ(Method):
+    kind = "delayed_output_lq"
+    title = "delayed-output digital tracking with error integrators (Kim)"
+    Spec = DelayedOutputLQSpec
+    Paper = DelayedOutputPaper
+    plants = ("kim_flexible_joint", "linear")
+    requirements = frozenset(
+        {
+            "settling_time",
+            "overshoot",
+            "steady_state_error",
+            "limit_cycle_amplitude",
+            "peak_effort",
+            "max_sensitivity",
+            "min_gain_margin_db",
+            "min_phase_margin_deg",
+        }
+    )
+    actions = {"tune-limit-cycle": "tune_limit_cycle"}
+
+    def accepts(self, plant_spec) -> str | None:
+        """Any plant whose model is a SISO :class:`LinearPlant` (the bundled joint, A/B/C, your own)."""
+        plant = plant_spec.build()
+        if not isinstance(plant, LinearPlant):
+            return f"it needs a linear plant model, and {plant_spec.model!r} builds a {type(plant).__name__}"
+        if plant.B.shape[1] != 1 or plant.C.shape[0] != 1:
+            return "it needs a plant with one input and one output"
+        return None
+
+    def check(self, spec) -> None:
+        if spec.sample_time is None:
+            raise ValueError("sample_time: required for method delayed_output_lq")
+        m = spec.method
+        plant = spec.plant.build()
+        if not np.any(plant.C):
+            raise ValueError("plant.C: is zero, so the output sees no state")
+        n = plant.n_states
+        order = n + m.integrators + m.n_delays * m.h
+        if order > MAX_LOOP_ORDER:
+            raise ValueError(
+                f"method.h: the delay line holds n_delays·h = {m.n_delays * m.h} samples, a closed loop of "
+                f"order {order}; the exact cost handles order <= {MAX_LOOP_ORDER} (a smaller h or n_delays)"
+            )
+        Q = as_matrix(m.Q, "method.Q", (n + m.integrators, n + m.integrators))
+        check_psd(Q, "method.Q")
+        v = spec.verification
+        if not v.computational_delay < spec.sample_time:
+            raise ValueError(
+                f"verification.computational_delay: must be below sample_time ({spec.sample_time:g} s), "
+                f"got {v.computational_delay:g} s"
+            )
+        m = spec.method
+        elements = [fe.name for fe in plant.friction]
+        if m.limit_cycle_element is not None and m.limit_cycle_element not in elements:
+            raise ValueError(
+                "method.limit_cycle_element: the plant has no friction element "
+                f"{m.limit_cycle_element!r} (has: {', '.join(elements) or 'none'})"
+            )
+        for name in ("max_limit_cycle_amplitude", "pareto"):
+            if getattr(m, name) and not elements:
+                raise ValueError(
+                    f"method.{name}: the plant has no Coulomb friction element, so no limit cycle to bound"
+                )
+        if m.plant_set is not None:
+            try:
+                plant_set(spec)
+            except InputError as exc:
+                raise ValueError(f"method.plant_set: {exc.problem}") from None
+        if v.t_final < 2 * spec.sample_time:
+            raise ValueError(
+                f"verification.t_final: must span at least two samples ({2 * spec.sample_time:g} s), "
+                f"got {v.t_final:g} s"
+            )
+        prob, _ = problem(spec)
+        loop = prob.loop
+        for mode in np.linalg.eigvals(loop.A0):
+            if abs(mode) < 1.0 - 1e-12:
+                continue
+            shift = loop.A0 - mode * np.eye(loop.A0.shape[0])
+            for what, M in (
+                ("stabilisable (a mode the command cannot move)", np.hstack([shift, loop.Bu[:, None]])),
+                ("detectable (a mode the fed-back samples do not see)", np.vstack([shift, loop.S])),
+            ):
+                if np.linalg.matrix_rank(M, tol=1e-9 * max(1.0, np.abs(M).max())) < shift.shape[0]:
+                    raise ValueError(
+                        f"plant: the sampled plant with integrators is not {what}: mode {complex(mode):.4g} "
+                        f"at T = {spec.sample_time:g} s"
+                    )
+        names = self.gain_names(spec)
+        if spec.paper is not None:
+            sets = {"paper.gains": spec.paper.gains or {}}
+            sets.update({f"paper.table1.{k}.gains": row.gains for k, row in spec.paper.table1.items()})
+            for where, g in sets.items():
+                extra = [k for k in g if k not in names]
+                missing = [k for k in names if k not in g]
+                has = f"this structure's gains: {', '.join(names)}"
+                if g and extra:
+                    raise ValueError(f"{key_path(where, extra[0])}: not a gain of this structure ({has})")
+                if g and missing:
+                    raise ValueError(f"{where}: missing {', '.join(missing)} ({has})")
+            z = spec.paper.eq5
+            if z is not None:
+                if as_array(z.Phi, "paper.eq5.Phi").shape != (n, n):
+                    raise ValueError(f"paper.eq5.Phi: must be {n}x{n} (the plant's states)")
+                if len(z.Gamma) != n:
+                    raise ValueError(f"paper.eq5.Gamma: must have {n} entries, got {len(z.Gamma)}")
+                bad = [c for c in z.misprinted_columns if c > n]
+                if bad:
+                    raise ValueError(f"paper.eq5.misprinted_columns: column {bad[0]} of a {n}-column Phi")
+            if spec.paper.table1:
+                elements = [fe.name for fe in plant.friction]
+                if spec.paper.friction_element not in elements:
+                    raise ValueError(
+                        f"paper.friction_element: the plant has no friction element "
+                        f"{spec.paper.friction_element!r} (has: {', '.join(elements) or 'none'})"
+                    )
+
+    def gain_names(self, spec) -> tuple[str, ...]:
+        return structure(spec).gain_names
+
+    def controller(self, spec, gains):
+        return controller_from(spec, gains)
+
+    def sweep_factors(self, spec) -> dict[str, Factor]:
+        def sensor_lag(data, v, opts):
+            data.setdefault("verification", {})["sensor_lag"] = None if v <= 0 else v
+
+        return {
+            "sensor_lag": Factor(
+                "sensor_lag",
+                "s",
+                "first-order sensor lag time constant (0 = none)",
+                (0.0, 10.0),
+                (0.0, spec.sample_time, 2 * spec.sample_time),
+                sensor_lag,
+            )
+        }
+
+    # -- synth ------------------------------------------------------------------------------------
+    def synth(self, spec) -> DesignResult:
+        t0 = time.perf_counter()
+        if designs_for_requirements(spec):
+            return self._synth_robust(spec, t0)
+        prob, why = problem(spec)
+        ok, bad = prob.is_stabilizable()
+        if not ok:
+            modes = ", ".join(f"{complex(z):.4g}" for z in bad)
+            raise InputError("plant", f"augmented plant is not stabilisable (uncontrollable modes {modes})")
+        m = spec.method
+        try:
+            res = prob.solve(n_starts=m.n_starts, seed=m.seed, max_iter=m.max_iter)
+        except ValueError as exc:
+            raise DesignFailure(str(exc)) from None
+        except RuntimeError as exc:
+            raise DesignFailure(f"solver failed: {exc}") from None
+        req, metrics = linear_requirements(spec, prob, res.controller.gains)
+        extra = {
+            "structure": structure_json(prob.structure),
+            "initial_condition": res.initial_condition,
+            "max_spectral_radius": res.max_spectral_radius,
+            "max_spectral_radius_reason": why,
+            "constraint_active": res.constraint_active,
+            "solver": {
+                "name": "ipopt",
+                "status": res.status,
+                "iterations": res.iterations,
+                "gradient_norm": res.gradient_norm,
+                "lagrangian_gradient_norm": res.lagrangian_gradient_norm,
+                "n_starts": res.n_starts,
+                "n_converged": res.n_converged,
+                "wall_time_s": res.wall_time_s,
+            },
+            "linear_step": metrics,
+        }
+        if spec.paper is not None and spec.paper.gains:
+            extra["paper"] = evaluate_gains(spec, spec.paper.gains)
+        failure = None
+        if not res.success:
+            outcome = Outcome.SOLVER_FAILED
+            failure = (
+                f"IPOPT did not converge ({res.status}) on any of {res.n_starts} starts; "
+                "best point kept for inspection, not a design"
+            )
+        elif failed_requirements(req):
+            outcome = Outcome.REQUIREMENT_FAILED
+            failure = "requirement failed on the linear sampled loop: " + ", ".join(failed_requirements(req))
+        else:
+            outcome = Outcome.OK
+        return DesignResult(
+            method=self.kind,
+            gains=res.gains,
+            status=res.status,
+            outcome=outcome,
+            success=res.success,
+            cost=res.cost,
+            spectral_radius=res.spectral_radius,
+            spectral_radius_meaning=SPECTRAL_RADIUS_MEANING,
+            requirements=req,
+            control_law=control_law(spec),
+            timings_s={"solve": res.wall_time_s, "total": time.perf_counter() - t0},
+            failure=failure,
+            extra=extra,
+        )
+
+    def _synth_robust(self, spec, t0) -> DesignResult:
+        """The requirement-constrained design over the plant set (the nominal plant alone without one)."""
+        from servosynth.synthesis.robust import ACTIVE_TOL
+
+        m = spec.method
+        rp, why = robust_problem(spec)
+        for member in rp.members:
+            ok, bad = member.is_stabilizable()
+            if not ok:
+                modes = ", ".join(f"{complex(z):.4g}" for z in bad)
+                raise InputError(
+                    "plant", f"augmented plant is not stabilisable (uncontrollable modes {modes})"
+                )
+        try:
+            res = rp.solve(n_starts=m.n_starts, seed=m.seed, max_iter=m.max_iter)
+            front = None
+            if m.pareto:
+                front = rp.pareto(m.pareto, initial_gains=res.controller.gains, max_iter=m.max_iter)
+        except ValueError as exc:
+            raise DesignFailure(str(exc)) from None
+        except RuntimeError as exc:
+            raise DesignFailure(f"solver failed: {exc}") from None
+        d = res.as_dict()
+        nominal = res.plants[rp.plant_set.nominal]
+        prob = rp.members[rp.plant_set.nominal]
+        _, metrics = linear_requirements(spec, prob, res.controller.gains)
+        req = worst_requirements(res.plants)
+        converged = res.status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+        if not converged:
+            outcome = Outcome.SOLVER_FAILED
+            failure = f"IPOPT did not converge ({res.status}); best point kept for inspection, not a design"
+        elif not res.feasible:
+            outcome, failure = Outcome.REQUIREMENT_FAILED, res.verdict
+        else:
+            outcome, failure = Outcome.OK, None
+        extra = {
+            "structure": structure_json(rp.structure),
+            "initial_condition": m.initial_condition,
+            "max_spectral_radius": rp.rmax,
+            "max_spectral_radius_reason": why,
+            "constraint_active": max(p.spectral_radius for p in res.plants) >= rp.rmax * (1 - ACTIVE_TOL),
+            "solver": d["solver"],
+            "linear_step": metrics,
+            "objective": res.objective,
+            "worst_plant": res.worst_plant,
+            "feasible": res.feasible,
+            "compromise": res.compromise,
+            "verdict": res.verdict,
+            "binding": d["binding"],
+            "plant_set": d["plant_set"],
+            "nominal_plant": nominal.label,
+        }
+        if front is not None:
+            extra["pareto"] = front.table()
+            if front.note:
+                extra["pareto_note"] = front.note
+        if spec.paper is not None and spec.paper.gains:
+            extra["paper"] = evaluate_gains(spec, spec.paper.gains)
+        spread = "largest over the plant set" if len(res.plants) > 1 else "the nominal plant"
+        return DesignResult(
+            method=self.kind,
+            gains=res.gains,
+            status=res.status,
+            outcome=outcome,
+            success=converged,
+            cost=res.objective_value,
+            spectral_radius=max(p.spectral_radius for p in res.plants),
+            spectral_radius_meaning=f"{SPECTRAL_RADIUS_MEANING} ({spread})",
+            requirements=req,
+            control_law=control_law(spec),
+            timings_s={"solve": res.wall_time_s, "total": time.perf_counter() - t0},
+            failure=failure,
+            extra=extra,
+        )
+
+    def summary(self, design: DesignResult) -> str:
+        r = design.to_json()
+        lines = [f"method: {self.kind}   initial condition: {r['initial_condition']}"]
+        paper = r.get("paper", {}).get("gains", {})
+        lines.append(f"  {'gain':<6}{'servosynth':>14}" + (f"{'paper':>12}" if paper else ""))
+        for k, v in r["gains"].items():
+            lines.append(f"  {k:<6}{v:>14.5g}" + (f"{paper[k]:>12.5g}" if paper else ""))
+        p = r.get("paper", {})
+
+        def row(label, ours, theirs, fmt="{:.6g}"):
+            s = f"  {label:<22}{fmt.format(ours):>14}"
+            if theirs is not None:
+                s += f"{fmt.format(theirs):>12}"
+            return s
+
+        lines.append(row("cost J", r["cost"], p.get("cost")))
+        lines.append(
+            row("spectral radius", r["spectral_radius"], p.get("spectral_radius"))
+            + f"   (bound {r['max_spectral_radius']:.4g}"
+            + (", active)" if r["constraint_active"] else ")")
+        )
+        for name, q in r["requirements"].items():
+            theirs = p.get("requirements", {}).get(name, {}).get("value")
+            verdict = "pass" if q["pass"] else "FAIL"
+            lines.append(row(name, q["value"], theirs) + f"   limit {q['limit']:g}: {verdict}")
+        s = r["solver"]
+        lines.append(
+            f"  solver: {s['status']} after {s['iterations']} iterations, |grad L| = "
+            f"{s['lagrangian_gradient_norm']:.2e}, {s['n_converged']}/{s['n_starts']} starts converged, "
+            f"{s['wall_time_s']:.2f} s"
+        )
+        members = r.get("plant_set") or []
+        if len(members) > 1:
+            lines.append(f"  plant set ({r['objective']} cost; worst: {r['worst_plant']}):")
+            for p in members:
+                lc = (p.get("predicted_limit_cycle") or {}).get("M1")
+                fails = [k for k, q in p["requirements"].items() if not q["pass"]]
+                lines.append(
+                    f"    {p['label']:<36} J {p['cost']:<10.5g} rho {p['spectral_radius']:.4f}  "
+                    f"M1 {'—' if lc is None else f'{lc:.3g}'}  "
+                    + ("FAIL " + ", ".join(fails) if fails else "pass")
+                )
+        if r.get("verdict"):
+            lines.append(f"  verdict: {r['verdict']}")
+        for row in r.get("pareto") or []:
+            bound = "—" if row["M1_bound"] is None else f"{row['M1_bound']:.4g}"
+            lines.append(
+                f"  pareto: M1 bound {bound:<10} cost {row['objective_value']:<10.5g} worst M1 "
+                f"{row['worst_M1']:.4g} ({row['status']})"
+            )
+        if r.get("pareto_note"):
+            lines.append(f"  pareto: {r['pareto_note']}")
+        lines.append(f"  control law: {r['control_law']}")
+        return "\n".join(lines)
+
+    # -- verify -----------------------------------------------------------------------------------
+    def _loop_checks(self, spec, c, plant=None):
+        """Step and ramp runs of the nonlinear loop and what verify and sweeps read from them."""
+        from servosynth.verification import checks
+        from servosynth.verification.references import Ramp, Step
+
+        v = spec.verification
+        step = simulate_loop(spec, c, Step(v.step), plant=plant)
+        ramp = simulate_loop(spec, c, Ramp(v.ramp_slope), plant=plant)
+        return {
+            "step": step,
+            "ramp": ramp,
+            "metrics": checks.step_metrics(step.t, step.y, v.step),
+            "stability": checks.is_stable(step),
+            "limit_cycle": checks.detect_limit_cycle(step.t, step.y, tail_fraction=v.tail_fraction),
+            "sse_step": checks.steady_state_error(step, tail=v.tail_fraction),
+            "sse_ramp": checks.steady_state_error(ramp, tail=v.tail_fraction),
+            "effort": checks.peak_effort(step),
+        }
+
+    def _nonlinear_requirements(self, spec, c, x, rho) -> dict:
+        req = spec.requirements
+        sm, lc = x["metrics"], x["limit_cycle"]
+        out = {"stable": Requirement(rho, 1.0, bool(x["stability"].stable and rho < 1.0), "spectral radius")}
+        measured = {
+            "settling_time": sm.settling_time,
+            "overshoot": sm.overshoot,
+            "steady_state_error": max(abs(x["sse_step"].mean), abs(x["sse_ramp"].mean)),
+            "limit_cycle_amplitude": lc.amplitude if lc.present else 0.0,
+            "peak_effort": x["effort"].value,
+        }
+        for name, value in measured.items():
+            limit = getattr(req, name)
+            if limit is not None:
+                out[name] = Requirement.upper(value, limit)
+        return out
+
+    def verify(self, spec, gains) -> VerificationResult:
+        """Step and ramp on the nonlinear sampled-data loop at every plant of the set (the worst reported);
+        limit cycles predicted per friction element at the nominal plant."""
+        from servosynth.synthesis.describing_function import predict_limit_cycles
+
+        t0 = time.perf_counter()
+        v = spec.verification
+        c = controller_from(spec, gains)
+        plants = plant_set(spec)
+        plant = plants.plants[plants.nominal]
+        with np.errstate(all="ignore"):  # an unstable loop overflows: reported below, not warned
+            x = self._loop_checks(spec, c, plant)
+        sm, lc = x["metrics"], x["limit_cycle"]
+        predicted = []
+        if plant.friction and v.friction:
+            for fe in plant.friction:
+                predicted += [p.as_dict() for p in predict_limit_cycles(plant, c, cut=fe.name)]
+        prob, _ = problem(spec)
+        requirements = self._nonlinear_requirements(spec, c, x, prob.loop.spectral_radius(c.gains))
+        members = []
+        if len(plants) > 1:
+            from servosynth.synthesis.delayed_output_lq import DelayedOutputProblem
+            from servosynth.synthesis.robust import RequirementCheck
+
+            reports = []
+            for label, par, p in zip(plants.labels, plants.parameters, plants.plants, strict=True):
+                with np.errstate(all="ignore"):
+                    xp = x if p is plant else self._loop_checks(spec, c, p)
+                rho = DelayedOutputProblem(p, prob.structure, prob.Q, prob.R).loop.spectral_radius(c.gains)
+                reqs = self._nonlinear_requirements(spec, c, xp, rho)
+                lcp = xp["limit_cycle"]
+                members.append(
+                    {
+                        "label": label,
+                        "parameters": dict(par),
+                        "requirements": {k: q.to_json() for k, q in reqs.items()},
+                        "limit_cycle": {
+                            "present": bool(lcp.present),
+                            "amplitude": float(lcp.amplitude) if lcp.present else 0.0,
+                            "omega": float(lcp.omega) if lcp.present else None,
+                        },
+                    }
+                )
+                checks = {k: RequirementCheck(q.value, q.limit, q.passed) for k, q in reqs.items()}
+                reports.append(LabelledChecks(label, checks))
+            requirements = worst_requirements(reports, {})
+        step, ramp = x["step"], x["ramp"]
+        agreement = _prediction_agreement(predicted, lc, v.t_final, v.tail_fraction)
+        return VerificationResult(
+            method=self.kind,
+            gains=c.gains_dict(),
+            requirements=requirements,
+            timings_s={
+                "simulation": step.stats.wall_time_s + ramp.stats.wall_time_s,
+                "total": time.perf_counter() - t0,
+            },
+            extra={
+                **({"plant_set": members, "nominal_plant": plants.labels[plants.nominal]} if members else {}),
+                "units": dict(
+                    zip(("input", "output"), spec.plant.io_units(), strict=True),
+                    force=spec.plant.force_unit(),
+                ),
+                "limit_cycle": {
+                    "predicted": predicted,
+                    "simulated": {
+                        "present": bool(lc.present),
+                        "amplitude": float(lc.amplitude) if lc.present else 0.0,
+                        "omega": float(lc.omega) if lc.present else None,
+                    },
+                    "agreement": agreement,
+                },
+                "steady_state_error": {"step": float(x["sse_step"].mean), "ramp": float(x["sse_ramp"].mean)},
+                "step": {
+                    "amplitude": v.step,
+                    "overshoot": sm.overshoot,
+                    "settling_time": sm.settling_time,
+                    "peak_effort": x["effort"].value,
+                },
+                "simulation": {
+                    "solver": step.stats.solver,
+                    "t_final": v.t_final,
+                    "friction": v.friction,
+                    "n_friction_events": step.stats.n_friction_events,
+                    "diverged": bool(not np.all(np.isfinite(step.y)) or not np.all(np.isfinite(ramp.y))),
+                    "wall_time_s": step.stats.wall_time_s + ramp.stats.wall_time_s,
+                },
+            },
+        )
+
+    def verify_summary(self, result: VerificationResult) -> str:
+        r = result.to_json()
+        lines = ["requirement            value        limit   verdict"]
+        for k, q in r["requirements"].items():
+            lines.append(
+                f"  {k:<20}{q['value']:>10.4g}{q['limit']:>12.4g}   {'pass' if q['pass'] else 'FAIL'}"
+            )
+        sim = r["limit_cycle"]["simulated"]
+        for p in r["limit_cycle"]["predicted"]:
+            amp = (
+                f"M {p['M_volts']:.3g} motor V"
+                if p["M_volts"] is not None and np.isfinite(p["M_volts"])
+                else (f"M {p['M']:.3g} {r.get('units', {}).get('force', 'N·m')}")
+            )
+            lines.append(
+                f"  predicted limit cycle ({p['element']} friction): omega {p['omega']:.3g} rad/s, {amp}, "
+                f"M1 {p['M1']:.3g} ({'stable' if p['stable'] else 'unstable'})"
+            )
+        if sim["present"]:
+            lines.append(
+                f"  simulated limit cycle: amplitude {sim['amplitude']:.3g} at {sim['omega']:.3g} rad/s"
+            )
+        elif r["simulation"].get("diverged"):
+            lines.append("  simulated loop: diverged (no limit cycle to detect)")
+        else:
+            lines.append("  simulated limit cycle: none (tail at rest)")
+        if r["limit_cycle"].get("agreement"):
+            lines.append(f"  note: {r['limit_cycle']['agreement']}")
+        e = r["steady_state_error"]
+        lines.append(f"  steady-state error: step {e['step']:.3g}, ramp {e['ramp']:.3g}")
+        lines.append("verdict: " + ("all requirements hold" if r["passed"] else "requirements fail"))
+        return "\n".join(lines)
+
+    def evaluate_point(self, spec, gains, options) -> dict:
+        c = controller_from(spec, gains)
+        rho = problem(spec)[0].loop.spectral_radius(c.gains)
+        x = self._loop_checks(spec, c)
+        if not x["stability"].finite:
+            return {
+                "stable": False,
+                **dict.fromkeys(
+                    ("limit_cycle_amplitude", "steady_state_error", "overshoot", "peak_effort"), float("nan")
+                ),
+            }
+        lc = x["limit_cycle"]
+        return {
+            "stable": bool(x["stability"].stable and rho < 1.0),
+            "limit_cycle_amplitude": float(lc.amplitude) if lc.present else 0.0,
+            "steady_state_error": abs(float(x["sse_step"].mean)),
+            "overshoot": float(x["metrics"].overshoot),
+            "peak_effort": float(x["effort"].value),
+        }
+
+    # -- tune-limit-cycle: section IV's readjustment, automated ---------------------------------------
+    def tune_limit_cycle(self, spec, gains) -> dict:
+        from servosynth.verification.tuning import readjust_gains
+
+        c = controller_from(spec, gains)
+        prob, why = problem(spec)
+        if not prob.plant.friction:
+            raise InputError("plant", "has no friction element, so there is no limit cycle to shrink")
+        r = spec.requirements
+        res = readjust_gains(
+            prob.plant,
+            c,
+            max_spectral_radius=prob.max_spectral_radius,
+            overshoot_max=r.overshoot if r.overshoot is not None else 0.2,
+            settling_time_max=r.settling_time if r.settling_time is not None else 5.0,
+            step_amplitude=spec.verification.step,
+        )
+
+        def lc(x):
+            if x is None:
+                return None
+            return {"present": bool(x.present), "amplitude": float(x.amplitude) if x.present else 0.0}
+
+        def linear(m):
+            return {
+                "spectral_radius": m.spectral_radius,
+                "overshoot": m.overshoot,
+                "settling_time": m.settling_time,
+            }
+
+        worst = res.after.prediction or res.before.prediction
+        out = {
+            "method": self.kind,
+            "gains": res.gains,
+            "initial_gains": res.initial_gains,
+            "free": list(res.free),
+            "status": res.status,
+            "success": res.success,
+            "iterations": res.iterations,
+            "n_evaluations": res.n_evaluations,
+            "active_constraints": list(res.active_constraints),
+            "max_spectral_radius": res.max_spectral_radius,
+            "max_spectral_radius_reason": why,
+            "friction_element": worst.element if worst is not None else None,
+            "predicted_M1": {"before": res.predicted_before, "after": res.predicted_after},
+            "simulated": {"before": lc(res.simulated_before), "after": lc(res.simulated_after)},
+            "linear": {"before": linear(res.before), "after": linear(res.after)},
+            "control_law": control_law(spec),
+            "timings_s": {"total": res.wall_time_s},
+            "wall_time_s": res.wall_time_s,
+        }
+        table1 = spec.paper.table1 if spec.paper is not None else {}
+        if "L3" in table1:
+            from servosynth.verification.tuning import evaluate_gains as tuning_eval
+            from servosynth.verification.tuning import simulated_limit_cycle
+
+            l3 = DelayedOutputController.from_dict(prob.structure, table1["L3"].gains)
+            m3 = tuning_eval(prob.plant, l3)
+            s3 = simulated_limit_cycle(prob.plant, l3, step_amplitude=spec.verification.step)
+            out["paper_L3"] = {
+                "gains": l3.gains_dict(),
+                "predicted_M1": m3.M1,
+                "simulated": lc(s3),
+                **linear(m3),
+            }
+        return out
+
+    def tune_limit_cycle_summary(self, result: dict) -> str:
+        lines = [f"readjusted gains ({result['status']}, {result['iterations']} iterations):"]
+        l3 = result.get("paper_L3", {}).get("gains", {})
+        for k, v in result["gains"].items():
+            lines.append(
+                f"  {k:<4}{result['initial_gains'][k]:>10.4g} -> {v:<10.4g}"
+                + (f"  paper L3 {l3[k]:.4g}" if l3 else "")
+            )
+        p, s = result["predicted_M1"], result["simulated"]
+        where = f" ({result['friction_element']} friction)" if result["friction_element"] else ""
+        lines.append(f"  predicted M1{where}: {p['before']:.3g} -> {p['after']:.3g}")
+        if s["before"] is not None:
+            lines.append(
+                f"  simulated amplitude: {s['before']['amplitude']:.3g} -> {s['after']['amplitude']:.3g}"
+            )
+        if l3:
+            q = result["paper_L3"]
+            lines.append(
+                f"  paper L3: predicted M1 {q['predicted_M1']:.3g}, "
+                f"simulated {q['simulated']['amplitude']:.3g}"
+            )
+        lines.append("  active constraints: " + (", ".join(result["active_constraints"]) or "none"))
+        return "\n".join(lines)
+
+    # -- report -----------------------------------------------------------------------------------
+    def report_sections(self, spec, design, ctx) -> list:
+        from servosynth.methods.delayed_output_lq.report import report_sections
+
+        return report_sections(self, spec, design, ctx)
+
+    def paper_rows(self, spec, design, ctx) -> list:
+        from servosynth.methods.delayed_output_lq.report import paper_rows
+
+        return paper_rows(spec, design, ctx)

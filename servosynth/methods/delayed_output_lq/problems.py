@@ -1,0 +1,211 @@
+"""The design problems a ``delayed_output_lq`` spec poses: structure, LQ problem, plant set, linear checks."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from servosynth.errors import InputError
+from servosynth.results import Requirement
+from servosynth.spec_base import as_matrix
+from servosynth.synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
+from servosynth.synthesis.delayed_output_lq import DelayedOutputProblem, default_max_spectral_radius
+
+SPECTRAL_RADIUS_MEANING = (
+    "spectral radius of the closed-loop matrix of the sampled plant, integrators and delay line"
+)
+
+
+# -- the spec's design problem --------------------------------------------------------------------
+
+
+def structure(spec) -> DelayedOutputStructure:
+    m = spec.method
+    return DelayedOutputStructure(spec.sample_time, m.h, m.n_delays, m.integrators)
+
+
+def problem(spec) -> tuple[DelayedOutputProblem, str]:
+    """The design problem of a spec and why its spectral-radius bound has the value it has."""
+    m = spec.method
+    plant = spec.plant.build()
+    n = plant.n_states
+    Q = as_matrix(m.Q, "method.Q", (n + m.integrators, n + m.integrators))
+    if m.max_spectral_radius is not None:
+        rmax, why = m.max_spectral_radius, "method.max_spectral_radius from the spec"
+    else:
+        rmax, why = default_max_spectral_radius(spec.sample_time, spec.requirements.settling_time)
+    return DelayedOutputProblem(plant, structure(spec), Q, m.R, m.initial_condition, rmax), why
+
+
+def control_law(spec) -> str:
+    """The law the gains belong to, written out for the spec's structure and units."""
+    s = structure(spec)
+    names = s.gain_names
+    d = s.n_delays
+    y_terms = [f"{names[0]} y(k)"] + [f"{names[i]} y(k-{i * s.h})" for i in range(1, d + 1)]
+    xi = [f"{names[d + 1 + j]} xi{j + 1}(k)" for j in range(s.n_integrators)]
+    m = s.n_integrators
+    upd = [f"xi{j + 1}(k+1) = xi{j + 1}(k) + T xi{j + 2}(k)" for j in range(m - 1)]
+    upd.append(f"xi{m}(k+1) = xi{m}(k) + T (y(k) - r(k))")
+    u_unit, y_unit = spec.plant.io_units()
+    return (
+        f"u(k) = -({' + '.join(y_terms + xi)}); " + "; ".join(upd) + f"; T = {s.T:g} s; "
+        f"y and r in {y_unit}, u in {u_unit}; u(k) is held from kT "
+        f"(plus any computational delay) to (k+1)T; y(k-i) are past samples, y(k-i) = y(0) before the start"
+    )
+
+
+def controller_from(spec, gains: dict[str, float]) -> DelayedOutputController:
+    try:
+        return DelayedOutputController.from_dict(structure(spec), gains)
+    except KeyError as exc:
+        raise InputError("gains", f"{exc.args[0]} for the spec's controller structure") from None
+
+
+def linear_requirements(spec, prob: DelayedOutputProblem, K) -> tuple[dict, dict]:
+    """Step requirements evaluated on the linear sampled closed loop (at the sample instants)."""
+    from servosynth.verification.checks import step_metrics
+
+    T = spec.sample_time
+    horizon = max(30.0, 6.0 * (spec.requirements.settling_time or 5.0))
+    n = int(math.ceil(horizon / T))
+    y = prob.loop.step_response(K, n)
+    sm = step_metrics(np.arange(n) * T, y, 1.0)
+    metrics = {"overshoot": float(sm.overshoot), "settling_time": float(sm.settling_time)}
+    r = spec.requirements
+    req = {
+        name: Requirement.upper(metrics[name], getattr(r, name), "linear sampled loop")
+        for name in ("settling_time", "overshoot")
+        if getattr(r, name) is not None
+    }
+    return req, metrics
+
+
+def evaluate_gains(spec, gains: dict[str, float]) -> dict:
+    """Cost, spectral radius and linear step metrics of given gains under this spec's problem."""
+    prob, _ = problem(spec)
+    c = controller_from(spec, gains)
+    req, metrics = linear_requirements(spec, prob, c.gains)
+    return {
+        "gains": c.gains_dict(),
+        "cost": prob.cost(c.gains),
+        "spectral_radius": prob.loop.spectral_radius(c.gains),
+        "linear_step": metrics,
+        "requirements": {k: r.to_json() for k, r in req.items()},
+    }
+
+
+def simulate_loop(spec, controller, reference, *, plant=None, **kw):
+    """The spec's nonlinear sampled-data loop (its verification section's signal chain), on ``plant``
+    (default the spec's own)."""
+    from servosynth.verification.simulate import simulate
+
+    v = spec.verification
+    loop = kw.pop("loop", v.loop_options())
+    plant = spec.plant.build() if plant is None else plant
+    return simulate(plant, controller, reference, v.t_final, loop=loop, **kw)
+
+
+_DESIGN_REQUIREMENTS = (
+    "overshoot",
+    "settling_time",
+    "max_sensitivity",
+    "min_gain_margin_db",
+    "min_phase_margin_deg",
+)
+# robust plant reports name margin checks by the quantity; the spec names them by the requirement
+_SPEC_NAME = {
+    "sensitivity_peak": "max_sensitivity",
+    "gain_margin_db": "min_gain_margin_db",
+    "phase_margin_deg": "min_phase_margin_deg",
+}
+
+
+def designs_for_requirements(spec) -> bool:
+    """Whether synth solves the requirement-constrained (robust) problem rather than the plain LQ one."""
+    m, r = spec.method, spec.requirements
+    asked = m.requirements_as_constraints and any(getattr(r, k) is not None for k in _DESIGN_REQUIREMENTS)
+    return bool(m.plant_set is not None or m.max_limit_cycle_amplitude is not None or m.pareto or asked)
+
+
+def plant_set(spec):
+    """The spec's :class:`~servosynth.synthesis.robust.PlantSet` (the nominal plant alone without one)."""
+    from servosynth.synthesis.robust import PlantSet, plant_set_from_dict
+
+    plant = spec.plant.build()
+    if spec.method.plant_set is None:
+        return PlantSet((plant,), ("nominal",), ({},), 0)
+    params = {p.name: p.value for p in spec.plant.parameters()}
+
+    def build(**values):
+        return spec.plant.with_parameters(**values).build()
+
+    try:
+        return plant_set_from_dict(
+            spec.method.plant_set.section(), base=plant, build=build, parameters=params
+        )
+    except ValueError as exc:
+        raise InputError("method.plant_set", str(exc)) from None
+
+
+def robust_problem(spec):
+    """The requirement-constrained problem of a spec over its plant set."""
+    from servosynth.synthesis.robust import Requirements as DesignRequirements
+    from servosynth.synthesis.robust import RobustDelayedOutputProblem
+
+    m, r = spec.method, spec.requirements
+    prob, why = problem(spec)
+    on = m.requirements_as_constraints
+    req = DesignRequirements(
+        overshoot=r.overshoot if on else None,
+        settling_time=r.settling_time if on else None,
+        max_spectral_radius=prob.max_spectral_radius,
+        max_limit_cycle_amplitude=m.max_limit_cycle_amplitude,
+        limit_cycle_cut=m.limit_cycle_element,
+        max_sensitivity=r.max_sensitivity if on else None,
+        min_gain_margin_db=r.min_gain_margin_db if on else None,
+        min_phase_margin_deg=r.min_phase_margin_deg if on else None,
+    )
+    try:
+        rp = RobustDelayedOutputProblem(
+            plant_set(spec), prob.structure, prob.Q, m.R, m.initial_condition, req, m.objective
+        )
+    except ValueError as exc:
+        raise InputError("method", str(exc)) from None
+    return rp, why
+
+
+def structure_json(s: DelayedOutputStructure) -> dict:
+    return {
+        "T": s.T,
+        "h": s.h,
+        "n_delays": s.n_delays,
+        "integrators": s.n_integrators,
+        "delays_samples": list(s.delays),
+    }
+
+
+@dataclass(frozen=True)
+class LabelledChecks:
+    label: str
+    requirements: dict
+
+
+def worst_requirements(reports, spec_names=_SPEC_NAME) -> dict:
+    """Each requirement at its worst plant of a plant set (passed only when it holds at every plant)."""
+    out = {}
+    names = dict.fromkeys(k for rep in reports for k in rep.requirements)
+    for k in names:
+        checks = [(rep.label, rep.requirements[k]) for rep in reports if k in rep.requirements]
+        lower = checks[0][1].kind == "min"
+        label, worst = (min if lower else max)(checks, key=lambda lc: lc[1].value)
+        where = f"worst of {len(checks)} plants: {label}" if len(checks) > 1 else "linear sampled loop"
+        out[spec_names.get(k, k)] = Requirement(
+            float(worst.value),
+            float(worst.limit),
+            all(c.passed for _, c in checks),
+            where + (" (a lower limit)" if lower else ""),
+        )
+    return out
