@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+import operator
 import os
 import re
 import sys
@@ -51,16 +53,7 @@ def cmd_synth(args) -> int:
     if args.out:
         check_output_path(args.out, [args.spec])
     method = _method(spec)
-    if args.pareto is not None:
-        if "pareto" not in type(spec.method).model_fields:
-            raise InputError("--pareto", f"method {spec.method.kind!r} has no Pareto front")
-        if not 0 <= args.pareto <= 20:
-            raise InputError("--pareto", f"must be between 0 and 20, got {args.pareto}")
-        spec = spec.model_copy(update={"method": spec.method.model_copy(update={"pareto": args.pareto})})
-        try:
-            method.check(spec)  # the override bypassed the spec's own validation
-        except ValueError as exc:
-            raise InputError("--pareto", str(exc)) from None
+    spec = _with_synth_options(args, spec, method)
     try:
         design = method.synth(spec)
     except DesignFailure as exc:
@@ -82,6 +75,49 @@ def cmd_synth(args) -> int:
     return design.outcome.exit_code
 
 
+def _synth_options() -> dict[str, tuple]:
+    """Every registered method's ``synth`` flags: flag -> (the option, the kinds declaring it)."""
+    from servosynth import methods
+
+    out: dict[str, tuple] = {}
+    for kind, m in methods.methods().items():
+        for o in m.synth_options:
+            out.setdefault(o.flag, (o, []))[1].append(kind)
+    return out
+
+
+def _within_bounds(model, name: str, value) -> tuple[bool, float, float]:
+    """Whether ``value`` meets the bounds pydantic holds the field to, and the bounds (±inf: none)."""
+    lo, hi, ok = -math.inf, math.inf, True
+    for c in model.model_fields[name].metadata:
+        for attr, holds in (("ge", operator.ge), ("gt", operator.gt)):
+            if getattr(c, attr, None) is not None:
+                lo, ok = getattr(c, attr), ok and holds(value, getattr(c, attr))
+        for attr, holds in (("le", operator.le), ("lt", operator.lt)):
+            if getattr(c, attr, None) is not None:
+                hi, ok = getattr(c, attr), ok and holds(value, getattr(c, attr))
+    return ok, lo, hi
+
+
+def _with_synth_options(args, spec, method):
+    """The spec with the ``synth`` flags given applied to its method section (InputError naming the flag)."""
+    for flag, (option, _) in _synth_options().items():
+        value = getattr(args, option.field, None)
+        if value is None:
+            continue
+        if option.field not in {o.field for o in method.synth_options}:
+            raise InputError(flag, f"method {spec.method.kind!r} has no {option.feature}")
+        ok, lo, hi = _within_bounds(type(spec.method), option.field, value)
+        if not ok:
+            raise InputError(flag, f"must be between {lo:g} and {hi:g}, got {value}")
+        spec = spec.model_copy(update={"method": spec.method.model_copy(update={option.field: value})})
+        try:
+            method.check(spec)  # the override bypassed the spec's own validation
+        except ValueError as exc:
+            raise InputError(flag, str(exc)) from None
+    return spec
+
+
 def cmd_verify(args) -> int:
     spec = load_spec_file(args.spec)
     gains = load_gains(args.gains, spec, args.spec)["gains"]
@@ -98,16 +134,17 @@ def cmd_verify(args) -> int:
     return result.outcome.exit_code
 
 
-def cmd_action(args) -> int:
+def cmd_command(args) -> int:
+    """A command a method declares (:class:`~servosynth.methods.base.Command`)."""
     spec = load_spec_file(args.spec)
     gains = load_gains(args.gains, spec, args.spec)["gains"]
     check_output_path(args.out, [args.spec, args.gains])
     method = _method(spec)
-    attr = method.actions.get(args.command)
-    if attr is None:
+    command = next((c for c in method.commands if c.name == args.command), None)
+    if command is None:
         raise InputError(str(args.spec), f"method {spec.method.kind!r} has no {args.command} step")
-    result = getattr(method, attr)(spec, gains)
-    print(getattr(method, f"{attr}_summary")(result))
+    result = getattr(method, command.run)(spec, gains)
+    print(getattr(method, command.summary_name)(result))
     write_json(args.out, _stamp(args, result))
     if not result.get("success", True):
         print(
@@ -118,6 +155,17 @@ def cmd_action(args) -> int:
     return 0
 
 
+def _method_commands() -> list:
+    """The registered methods' extra commands, one per name, in registration order."""
+    from servosynth import methods
+
+    out = {}
+    for m in methods.methods().values():
+        for c in m.commands:
+            out.setdefault(c.name, c)
+    return list(out.values())
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with its errors on one line, as every other bad input (exit 2)."""
 
@@ -126,6 +174,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The command line: the fixed commands, and the commands and flags the registered methods declare."""
+    from servosynth import methods
+
     p = _Parser(
         prog="servosynth",
         description="Controller synthesis for robot joint servos: synthesise, verify, report.",
@@ -143,13 +194,14 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("synth", help="compute the controller gains of a spec")
     s.add_argument("spec", type=Path)
     s.add_argument("--out", type=Path, help="write the result as JSON to this file")
-    s.add_argument(
-        "--pareto",
-        type=int,
-        metavar="N",
-        help="also compute N points of the front of cost against the "
-        "predicted limit-cycle amplitude (delayed_output_lq)",
-    )
+    for flag, (option, kinds) in _synth_options().items():
+        s.add_argument(
+            flag,
+            type=option.type_in(methods.get(kinds[0]).Spec),
+            dest=option.field,
+            metavar=option.metavar,
+            help=f"{option.help} ({', '.join(kinds)})",
+        )
     s.set_defaults(func=cmd_synth)
 
     s = sub.add_parser("verify", help="simulate the real loop and check the requirements")
@@ -158,11 +210,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", type=Path)
     s.set_defaults(func=cmd_verify)
 
-    s = sub.add_parser("tune-limit-cycle", help="readjust gains to shrink the friction limit cycle")
-    s.add_argument("spec", type=Path)
-    s.add_argument("--gains", type=Path, required=True)
-    s.add_argument("--out", type=Path, required=True)
-    s.set_defaults(func=cmd_action)
+    for command in _method_commands():
+        s = sub.add_parser(command.name, help=command.help)
+        s.add_argument("spec", type=Path)
+        s.add_argument("--gains", type=Path, required=True)
+        s.add_argument("--out", type=Path, required=True)
+        s.set_defaults(func=cmd_command)
 
     from servosynth import diagnose, report, sweep  # each registers its own subcommand
 

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import importlib
 
-from servosynth.methods.base import METRICS, Method
+from servosynth.methods.base import METRICS, Command, Method, SynthOption
 
-__all__ = ["METRICS", "Method", "get", "methods", "register"]
+__all__ = ["METRICS", "Command", "Method", "SynthOption", "get", "methods", "register"]
 
 _BUNDLED = (
     "servosynth.methods.delayed_output_lq.method:DelayedOutputLQ",

@@ -8,6 +8,7 @@ branches on its name. A subclass that lacks a part fails when the package is imp
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 from servosynth.plant_specs.base import Factor
@@ -16,6 +17,67 @@ from servosynth.spec_base import StrictModel
 
 METRICS = ("stable", "limit_cycle_amplitude", "steady_state_error", "overshoot", "peak_effort")
 """The columns a sweep point reports (see :meth:`Method.evaluate_point`)."""
+
+
+@dataclass(frozen=True)
+class Command:
+    """An extra command a method offers: ``servosynth NAME SPEC --gains FILE --out FILE``.
+
+    The command line builds one subcommand per name from the registered methods' declarations.
+
+    Attributes
+    ----------
+    name : str
+        The subcommand, e.g. ``tune-limit-cycle``.
+    help : str
+        What it does, in one line (the command line's help).
+    run : str
+        Name of the method's ``run(spec, gains) -> dict``; the dict is the ``--out`` JSON (``success``
+        False and ``status`` saying why make the command exit 1).
+    summary : str
+        Name of the method's ``summary(result) -> str`` the command prints (default ``<run>_summary``).
+    """
+
+    name: str
+    help: str
+    run: str
+    summary: str = ""
+
+    @property
+    def summary_name(self) -> str:
+        return self.summary or f"{self.run}_summary"
+
+
+@dataclass(frozen=True)
+class SynthOption:
+    """A ``synth`` flag that overrides a field of the method's spec section, e.g. ``--pareto N``.
+
+    The flag's type and its valid range are the field's (its pydantic annotation and bounds).
+
+    Attributes
+    ----------
+    field : str
+        The field of the method's ``Spec``; the flag is ``--`` and the field with dashes.
+    metavar : str
+    help : str
+        What the flag does, in one line.
+    feature : str
+        What a method without the flag lacks, for the refusal (``"Pareto front"``).
+    """
+
+    field: str
+    metavar: str
+    help: str
+    feature: str
+
+    @property
+    def flag(self) -> str:
+        return "--" + self.field.replace("_", "-")
+
+    def type_in(self, spec_model) -> type:
+        """The flag's value type: the field's annotation in the method's ``Spec``."""
+        return spec_model.model_fields[self.field].annotation
+
 
 _REQUIRED_ATTRS = ("kind", "Spec", "plants", "title")
 _REQUIRED_METHODS = (
@@ -47,9 +109,10 @@ class Method:
         :meth:`accepts`, e.g. every plant that builds a linear model).
     requirements : frozenset of str
         Names of the ``requirements:`` the method evaluates (others in a spec are an input error).
-    actions : dict of str to str
-        Extra commands (e.g. ``tune-limit-cycle``) and the name of the method implementing each:
-        ``run(spec, gains) -> dict`` and ``<name>_summary(result) -> str``.
+    commands : tuple of Command
+        Extra commands the method offers (e.g. ``tune-limit-cycle``); the command line adds them.
+    synth_options : tuple of SynthOption
+        ``synth`` flags that override a field of the method's section (e.g. ``--pareto``).
     slow_sweep : bool
         A sweep point takes long (a robot task); the report skips the default sweep with ``--quick``.
     """
@@ -60,7 +123,8 @@ class Method:
     Paper: ClassVar[type[StrictModel] | None] = None
     plants: ClassVar[tuple[str, ...]]
     requirements: ClassVar[frozenset[str]] = frozenset()
-    actions: ClassVar[dict[str, str]] = {}
+    commands: ClassVar[tuple[Command, ...]] = ()
+    synth_options: ClassVar[tuple[SynthOption, ...]] = ()
     slow_sweep: ClassVar[bool] = False
 
     def __init_subclass__(cls, **kwargs):
@@ -71,13 +135,16 @@ class Method:
         for m in _REQUIRED_METHODS:
             if getattr(cls, m, None) is getattr(Method, m, None):
                 raise TypeError(f"method class {cls.__name__} lacks {m}()")
-        for name, attr in cls.actions.items():
-            for part in (attr, f"{attr}_summary"):
+        for c in cls.commands:
+            for part in (c.run, c.summary_name):
                 if not callable(getattr(cls, part, None)):
-                    raise TypeError(f"method class {cls.__name__}: action {name!r} lacks {part}()")
+                    raise TypeError(f"method class {cls.__name__}: command {c.name!r} lacks {part}()")
         tag = cls.Spec.model_fields.get("kind")
         if tag is None or getattr(tag.annotation, "__args__", (None,))[0] != cls.kind:
             raise TypeError(f"method class {cls.__name__}: Spec needs kind: Literal[{cls.kind!r}]")
+        for o in cls.synth_options:
+            if o.field not in cls.Spec.model_fields:
+                raise TypeError(f"method class {cls.__name__}: synth option {o.flag} names no field of Spec")
 
     # -- spec -------------------------------------------------------------------------------------
     def accepts(self, plant_spec) -> str | None:

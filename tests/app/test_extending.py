@@ -2,7 +2,9 @@
 
 The toy plant is a first-order speed loop (a motor with a time constant and Coulomb friction), the toy
 method a sampled proportional-integral law whose gains place the closed-loop pole. Neither is known to
-the command line, the report or the sweep; they work because those only ask the objects.
+the command line, the report or the sweep; they work because those only ask the objects. The toy's own
+command (``toy-settle``) and ``synth`` flag (``--pole``) appear on the command line because it declares
+them.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -19,7 +22,7 @@ from pydantic import Field
 
 from servosynth import cli, methods, plant_specs, spec
 from servosynth.blocks import Section, table
-from servosynth.methods.base import Method
+from servosynth.methods.base import Command, Method, SynthOption
 from servosynth.plant_specs.base import PlantSpec
 from servosynth.plants import FrictionElement, LinearPlant
 from servosynth.plants.parameters import Parameter, Role
@@ -85,6 +88,8 @@ class ToyPI(Method):
     Spec = ToyGainSpec
     plants = ("toy_speed_loop",)
     requirements = frozenset({"overshoot"})
+    commands = (Command("toy-settle", "the final value of the toy's step", "settle"),)
+    synth_options = (SynthOption("pole", "P", "place the closed-loop pole at P", "pole to place"),)
 
     def gain_names(self, spec):
         return ("Kp", "Ki")
@@ -144,6 +149,12 @@ class ToyPI(Method):
             "overshoot": max(float(sol.y.max()) - 1.0, 0.0),
             "peak_effort": float(np.abs(sol.u).max()),
         }
+
+    def settle(self, spec, gains):
+        return {"final": float(self._run(spec, gains).y[-1])}
+
+    def settle_summary(self, result):
+        return f"toy settles at {result['final']:.4g}"
 
     def report_sections(self, spec, design, ctx):
         return [Section("Toy design", (table(("gain", "value"), list(design.gains.items())),))]
@@ -205,9 +216,19 @@ def test_a_toy_plant_and_method_run_every_command(toys, tmp_path, capsys):
         )
         == 0
     )
-    # a method without the action: one clear line, exit 2
+    # a method without the command: one clear line, exit 2
     assert cli.main(["tune-limit-cycle", str(s), "--gains", str(g), "--out", str(tmp_path / "t.json")]) == 2
     assert "has no tune-limit-cycle step" in capsys.readouterr().err
+    # the toy's own command and flag, built from its declarations
+    assert cli.main(["toy-settle", str(s), "--gains", str(g), "--out", str(tmp_path / "t.json")]) == 0
+    assert "toy settles at" in capsys.readouterr().out
+    assert json.loads((tmp_path / "t.json").read_text())["final"] > 0
+    assert cli.main(["synth", str(s), "--pole", "0.8", "--out", str(g)]) == 0
+    assert cli.main(["synth", str(s), "--pole", "1.5"]) == 2
+    assert "--pole: must be between 0 and 1, got 1.5" in capsys.readouterr().err
+    kim = Path(__file__).parents[2] / "examples" / "kim_flexible_joint.yaml"
+    assert cli.main(["synth", str(kim), "--pole", "0.8"]) == 2
+    assert "--pole: method 'delayed_output_lq' has no pole to place" in capsys.readouterr().err
 
 
 def test_the_spec_knows_the_registered_names(toys, tmp_path, capsys):
@@ -232,3 +253,12 @@ def test_a_plant_without_build_fails_at_registration():
 
     with pytest.raises(TypeError, match=r"lacks build\(\)"):
         plant_specs.register_plant(NoBuild)
+
+
+def test_the_command_modules_name_no_method():
+    """The command line asks the registered methods; it names none of them and branches on none."""
+    root = Path(__file__).parents[2] / "servosynth"
+    for name in ("cli.py", "io.py", "report.py", "sweep.py", "diagnose.py"):
+        text = (root / name).read_text()
+        for kind in methods.methods():
+            assert kind not in text, f"{name} names the method {kind!r}"

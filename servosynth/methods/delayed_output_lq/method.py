@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from servosynth.errors import DesignFailure, InputError
-from servosynth.methods.base import Method
+from servosynth.methods.base import Command, Method, SynthOption
 from servosynth.methods.delayed_output_lq.problems import (
     SPECTRAL_RADIUS_MEANING,
     LabelledChecks,
@@ -74,7 +74,17 @@ class DelayedOutputLQ(Method):
             "min_phase_margin_deg",
         }
     )
-    actions = {"tune-limit-cycle": "tune_limit_cycle"}
+    commands = (
+        Command("tune-limit-cycle", "readjust gains to shrink the friction limit cycle", "tune_limit_cycle"),
+    )
+    synth_options = (
+        SynthOption(
+            "pareto",
+            "N",
+            "also compute N points of the front of cost against the predicted limit-cycle amplitude",
+            "Pareto front",
+        ),
+    )
 
     def accepts(self, plant_spec) -> str | None:
         """Any plant whose model is a SISO :class:`LinearPlant` (the bundled joint, A/B/C, your own)."""
