@@ -99,7 +99,7 @@ def bench_synthesis():
     from scipy.optimize import minimize
 
     data, spec, m = _kim()
-    prob, _ = m.problem(spec)
+    prob, _ = m.problem(spec, m.structure(spec))
     K0 = np.array([data["paper"]["gains"][k] for k in prob.structure.gain_names])
     t_ours, res = _best(lambda: prob.solve(n_starts=1, initial_gains=K0), 3)
     J = scipy_cost(prob)
@@ -219,7 +219,7 @@ def bench_describing_function():
 
     data, spec, m = _kim()
     plant = spec.plant.build()
-    c = DelayedOutputController.from_dict(m.problem(spec)[0].structure, data["paper"]["gains"])
+    c = DelayedOutputController.from_dict(m.structure(spec).sampled, data["paper"]["gains"])
     t_pred, an = _best(lambda: predict_limit_cycles(plant, c, cut="motor"), 3)
     A = np.geomspace(0.5, 50, 2000)
     t_ours, ours = _best(lambda: saturation_df(A, 1.0), 5)

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from servosynth import __version__
 from servosynth.errors import DesignFailure, InputError
-from servosynth.io import check_output_path, load_gains, load_spec_file, write_json
+from servosynth.io import check_output_path, load_design, load_spec_file, write_json
 from servosynth.results import Outcome
 
 
@@ -120,11 +120,11 @@ def _with_synth_options(args, spec, method):
 
 def cmd_verify(args) -> int:
     spec = load_spec_file(args.spec)
-    gains = load_gains(args.gains, spec, args.spec)["gains"]
+    design = load_design(args.gains, spec, args.spec)
     if args.out:
         check_output_path(args.out, [args.spec, args.gains])
     method = _method(spec)
-    result = method.verify(spec, gains)
+    result = method.verify(spec, design)
     print(method.verify_summary(result))
     if args.out:
         write_json(args.out, _stamp(args, result.to_json()))
@@ -137,13 +137,13 @@ def cmd_verify(args) -> int:
 def cmd_command(args) -> int:
     """A command a method declares (:class:`~servosynth.methods.base.Command`)."""
     spec = load_spec_file(args.spec)
-    gains = load_gains(args.gains, spec, args.spec)["gains"]
+    design = load_design(args.gains, spec, args.spec)
     check_output_path(args.out, [args.spec, args.gains])
     method = _method(spec)
     command = next((c for c in method.commands if c.name == args.command), None)
     if command is None:
         raise InputError(str(args.spec), f"method {spec.method.kind!r} has no {args.command} step")
-    result = getattr(method, command.run)(spec, gains)
+    result = getattr(method, command.run)(spec, design)
     print(getattr(method, command.summary_name)(result))
     write_json(args.out, _stamp(args, result))
     if not result.get("success", True):

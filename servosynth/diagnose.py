@@ -32,34 +32,34 @@ def load_data(path):
         raise InputError(str(path), exc.problem) from None
 
 
-def check_data(data, spec, path) -> None:
-    """The record against the spec's sample time, before anything is simulated."""
+def check_data(data, sample_time: float, path) -> None:
+    """The record against the controller's sample time (s), before anything is simulated."""
     from servosynth.verification.discrepancy.data import DataError, check_record
 
     try:
-        check_record(data, float(spec.sample_time))
+        check_record(data, float(sample_time))
     except DataError as exc:
         raise InputError(str(path), exc.problem) from None
 
 
-def controller_for(spec, gains_json: dict | None):
-    """The spec's controller with the gains of ``gains_json`` (checked by servosynth.io.load_gains)."""
+def controller_for(spec, design):
+    """The sampled-data controller of ``design`` (:func:`servosynth.io.load_design`; None: none)."""
     from servosynth import methods
 
-    if gains_json is None:
+    if design is None:
         return None
-    controller = methods.get(spec.method.kind).controller(spec, gains_json["gains"])
+    controller = methods.get(spec.method.kind).controller(spec, design)
     if controller is None:
         raise InputError("spec", f"method {spec.method.kind!r} has no sampled-data controller to replay")
     return controller
 
 
-def run(spec, gains_json: dict | None, data, **options):
-    """Diagnose ``data`` against ``spec`` with the controller of ``gains_json`` (the synth JSON; None for
-    a record with the logged command)."""
+def run(spec, design, data, **options):
+    """Diagnose ``data`` against ``spec`` with the controller of ``design`` (a Design or Gains; None
+    for a record with the logged command)."""
     from servosynth.verification.discrepancy import DataError, diagnose
 
-    controller = controller_for(spec, gains_json)
+    controller = controller_for(spec, design)
     if controller is None and data.u is None:
         raise InputError(getattr(data, "source", "data"), "a record without a column 'u' needs --gains")
     try:
@@ -345,11 +345,11 @@ def build_report(diagnosis, *, spec_path, data_path, updated_spec, updated_text)
 
 
 def cmd_diagnose(args) -> int:
-    from servosynth.io import load_gains, load_spec_file
+    from servosynth.io import load_design, load_spec_file
     from servosynth.spec import parse_spec
 
     spec = load_spec_file(args.spec)
-    gains = load_gains(args.gains, spec, args.spec) if args.gains else None
+    design = load_design(args.gains, spec, args.spec) if args.gains else None
     inputs = [args.spec, args.gains, args.data]
     out = Path(args.out)
     upd = (
@@ -362,9 +362,9 @@ def cmd_diagnose(args) -> int:
     if upd.exists() and not args.overwrite:
         raise InputError(str(upd), "exists; pass --overwrite to replace it or name another --updated-spec")
     data = load_data(args.data)
-    check_data(data, spec, args.data)
-    controller_for(spec, gains)  # a method without a controller is refused before anything runs
-    d = run(spec, gains, data, replay_mode=args.replay, progress=_progress if args.verbose else None)
+    controller = controller_for(spec, design)  # a method without one is refused before anything runs
+    check_data(data, spec.sample_time if controller is None else controller.T, args.data)
+    d = run(spec, design, data, replay_mode=args.replay, progress=_progress if args.verbose else None)
     spec_text = Path(args.spec).read_text()
     text = updated_spec_text(spec_text, spec, d, str(args.spec))
     parse_spec(yaml.safe_load(text), str(upd))  # the updated spec must load as it is written

@@ -161,20 +161,28 @@ def spec_digest(path: str | Path) -> str | None:
         return None
 
 
-def load_gains(path: str | Path, spec=None, spec_path: str | Path | None = None) -> dict:
-    """A gains file (the JSON ``synth`` writes, or ``{"gains": {...}}``), checked against ``spec``.
+def load_design(path: str | Path, spec, spec_path: str | Path | None = None):
+    """The design or gains a file holds, checked against ``spec``: a :class:`~servosynth.design.Design`
+    for the JSON ``synth`` writes, a :class:`~servosynth.design.Gains` for a hand-written
+    ``{"gains": {...}}``.
 
-    Every gain must be a finite number; with ``spec``, the names must be exactly the gains of the spec's
-    controller (an extra, foreign or missing gain is named). With ``spec_path``, a gains file that
-    ``synth`` wrote for another spec (or for this one before it was edited) is used, with a warning on
-    stderr. Returns the whole JSON object.
+    Every gain must be a finite number and the names exactly the gains of the controller (an extra,
+    foreign or missing gain is named). A file that states a ``structure`` (``synth`` writes it) must
+    state the spec's: a gains file for another sample time, say, is refused naming the field. A file
+    without one takes the spec's structure. With ``spec_path``, a file that ``synth`` wrote for another
+    spec (or for this one before it was edited) is used, with a warning on stderr.
     """
+    from pydantic import ValidationError
+
+    from servosynth import methods
+    from servosynth.design import Gains
+    from servosynth.spec import validation_message
+    from servosynth.spec_base import key_path
+
     data = load_json(path)
     gains = data.get("gains")
     if not isinstance(gains, dict):
         raise InputError(str(path), 'expected a "gains" object (the JSON that synth writes)')
-    from servosynth.spec_base import key_path
-
     if not gains:
         raise InputError(f"{path}: gains", "is empty")
     for k, v in gains.items():
@@ -187,20 +195,31 @@ def load_gains(path: str | Path, spec=None, spec_path: str | Path | None = None)
             finite = False
         if not finite:
             raise InputError(f"{path}: {key_path('gains', k)}", f"must be finite, got {str(v)[:40]}")
-    if spec is not None:
-        from servosynth import methods
-
-        names = methods.get(spec.method.kind).gain_names(spec)
-        extra = [k for k in gains if k not in names]
-        missing = [k for k in names if k not in gains]
-        if extra:
-            raise InputError(
-                f"{path}: {key_path('gains', extra[0])}",
-                f"not a gain of this spec's controller (its gains: {', '.join(names)})",
-            )
-        if missing:
-            raise InputError(f"{path}: gains", f"missing {', '.join(missing)} for this spec's controller")
-        data = {**data, "gains": {k: float(gains[k]) for k in names}}
+    method = methods.get(spec.method.kind)
+    structure = method.structure(spec)
+    if "structure" in data and data.get("method") != spec.method.kind:
+        shown = repr(data.get("method"))[:40]
+        raise InputError(str(path), f"method: {shown}, but the spec's method is {spec.method.kind!r}")
+    if data.get("structure") is not None:
+        try:
+            stated = type(structure).model_validate(data["structure"])
+        except ValidationError as exc:
+            where, msg = validation_message(exc)
+            field = "structure" if where == "spec" else f"structure.{where}"
+            raise InputError(f"{path}: {field}", msg) from None
+        wrong = stated.mismatch(structure)
+        if wrong is not None:
+            raise InputError(str(path), wrong)
+    names = structure.gain_names
+    extra = [k for k in gains if k not in names]
+    missing = [k for k in names if k not in gains]
+    if extra:
+        raise InputError(
+            f"{path}: {key_path('gains', extra[0])}",
+            f"not a gain of this spec's controller (its gains: {', '.join(names)})",
+        )
+    if missing:
+        raise InputError(f"{path}: gains", f"missing {', '.join(missing)} for this spec's controller")
     digest = data.get("spec_sha256")
     if spec_path is not None and isinstance(digest, str) and digest != spec_digest(spec_path):
         import sys
@@ -211,4 +230,11 @@ def load_gains(path: str | Path, spec=None, spec_path: str | Path | None = None)
             "as it is now; its gains are used as they are",
             file=sys.stderr,
         )
-    return data
+    ordered = {k: float(gains[k]) for k in names}
+    if data.get("method") == spec.method.kind and "status" in data:
+        try:
+            return method.Design.from_json({**data, "gains": ordered, "structure": structure})
+        except ValidationError as exc:
+            where, msg = validation_message(exc)
+            raise InputError(f"{path}: {where}", msg) from None
+    return Gains(spec.method.kind, structure, ordered)

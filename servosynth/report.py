@@ -121,7 +121,7 @@ def build_report(
     *,
     spec_text: str | None = None,
     source: str = "spec",
-    gains_json: dict | None = None,
+    design=None,
     sweep_frame=None,
     quick: bool = False,
     workers: int | None = None,
@@ -134,9 +134,10 @@ def build_report(
         The validated spec (:func:`servosynth.spec.load_spec`).
     spec_data : dict
         The same spec as a mapping (for the sweep workers).
-    gains_json : dict, optional
-        The JSON ``synth`` wrote. Omitted, or without the method's design fields, ``synth`` runs first
-        (and gains given without them replace the synthesised ones).
+    design : Design or Gains, optional
+        What ``synth`` computed (:func:`servosynth.io.load_design` reads its JSON back). Omitted, or
+        gains without the design data (a :class:`~servosynth.design.Gains`), ``synth`` runs first (and
+        the given gains replace the synthesised ones).
     sweep_frame : pandas.DataFrame, optional
         A sweep (``servosynth sweep`` Parquet) for the robustness summary; otherwise the default grid of
         the plant's report factors runs (not with ``quick`` for methods whose points are slow).
@@ -144,19 +145,17 @@ def build_report(
         Skip the slow nonlinear robot simulations and their default sweep (the report says so).
     """
     from servosynth import __version__, methods
-    from servosynth.results import design_from_json
+    from servosynth.design import Design
 
     t0 = time.perf_counter()
     method = methods.get(spec.method.kind)
     kind = spec.method.kind
-    if gains_json is not None and gains_json.get("method") == kind and "status" in gains_json:
-        design, origin = design_from_json(gains_json), "the given synth JSON"
+    if isinstance(design, Design):
+        origin = "the given synth JSON"
     else:
-        design, origin = method.synth(spec), "synth run for this report"
-        if gains_json is not None:  # hand-written gains override the synthesised ones
-            from dataclasses import replace
-
-            design = replace(design, gains={**design.gains, **gains_json["gains"]})
+        given, design, origin = design, method.synth(spec), "synth run for this report"
+        if given is not None:  # hand-written gains override the synthesised ones
+            design = design.with_gains(given.gains)
             origin = "synth run for the design data; gains from the given file"
     ctx: dict[str, Any] = {"quick": quick}
     secs = [
@@ -363,13 +362,13 @@ def cmd_report(args) -> int:
     import yaml
 
     from servosynth.errors import InputError
-    from servosynth.io import check_output_path, load_gains, load_spec_file
+    from servosynth.io import check_output_path, load_design, load_spec_file
 
     spec = load_spec_file(args.spec)
     inputs = [args.spec, args.gains, args.sweep]
     check_output_path(args.out, inputs)
     fmt = args.format or ("md" if args.out.suffix.lower() in (".md", ".markdown") else "html")
-    gains = load_gains(args.gains, spec, args.spec) if args.gains else None
+    design = load_design(args.gains, spec, args.spec) if args.gains else None
     frame = None
     if args.sweep:
         import pandas as pd
@@ -388,7 +387,7 @@ def cmd_report(args) -> int:
         yaml.safe_load(text),
         spec_text=text,
         source=str(args.spec),
-        gains_json=gains,
+        design=design,
         sweep_frame=frame,
         quick=args.quick,
         workers=args.workers,

@@ -155,7 +155,9 @@ def evaluate_point(spec_data: dict, gains_json: dict, point: dict[str, float]) -
     try:
         data, opts = apply_point(spec_data, point)
         spec = parse_spec(data, "spec")
-        row.update(methods.get(spec.method.kind).evaluate_point(spec, gains_json["gains"], opts))
+        method = methods.get(spec.method.kind)
+        # the gains on the point's own structure: a point may vary sample_time
+        row.update(method.evaluate_point(spec, method.gains_of(spec, gains_json["gains"]), opts))
         row["error"] = ""
     except InputError as exc:
         row.update(_nan_row(), error=f"invalid point: {exc}")
@@ -376,7 +378,7 @@ def cmd_sweep(args) -> int:
     import yaml
 
     from servosynth import methods
-    from servosynth.io import check_output_path, load_gains, load_spec_file
+    from servosynth.io import check_output_path, load_design, load_spec_file
 
     spec = load_spec_file(args.spec)
     if args.list_factors:
@@ -400,11 +402,11 @@ def cmd_sweep(args) -> int:
     for p in (points[0], points[-1]):  # a bad name or value fails here, before synth runs
         parse_spec_point(data, p)
     if args.gains:
-        gains = load_gains(args.gains, spec, args.spec)
+        design = load_design(args.gains, spec, args.spec)
     else:
         print("no --gains: running synth first", file=sys.stderr)
-        gains = {"gains": methods.get(spec.method.kind).synth(spec).gains}
-    res = run_sweep(data, gains, points, workers=args.workers, scheduler=args.scheduler)
+        design = methods.get(spec.method.kind).synth(spec)
+    res = run_sweep(data, {"gains": design.gains}, points, workers=args.workers, scheduler=args.scheduler)
     write_parquet(res.frame, args.out)
     f = res.frame
     bad = int((f["error"] != "").sum())

@@ -8,11 +8,13 @@ branches on its name. A subclass that lacks a part fails when the package is imp
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from servosynth.design import Design, Gains, Structure
 from servosynth.plant_specs.base import Factor
-from servosynth.results import DesignResult, VerificationResult
+from servosynth.results import VerificationResult
 from servosynth.spec_base import StrictModel
 
 METRICS = ("stable", "limit_cycle_amplitude", "steady_state_error", "overshoot", "peak_effort")
@@ -32,8 +34,9 @@ class Command:
     help : str
         What it does, in one line (the command line's help).
     run : str
-        Name of the method's ``run(spec, gains) -> dict``; the dict is the ``--out`` JSON (``success``
-        False and ``status`` saying why make the command exit 1).
+        Name of the method's ``run(spec, design) -> dict`` (``design`` as ``--gains`` gives it: a
+        :class:`~servosynth.design.Design` or :class:`~servosynth.design.Gains`); the dict is the
+        ``--out`` JSON (``success`` False and ``status`` saying why make the command exit 1).
     summary : str
         Name of the method's ``summary(result) -> str`` the command prints (default ``<run>_summary``).
     """
@@ -79,15 +82,15 @@ class SynthOption:
         return spec_model.model_fields[self.field].annotation
 
 
-_REQUIRED_ATTRS = ("kind", "Spec", "plants", "title")
+_REQUIRED_ATTRS = ("kind", "Spec", "Design", "plants", "title")
 _REQUIRED_METHODS = (
+    "structure",
     "synth",
     "verify",
     "evaluate_point",
     "summary",
     "verify_summary",
     "report_sections",
-    "gain_names",
 )
 
 
@@ -104,6 +107,9 @@ class Method:
         The pydantic model of the ``method:`` section (a StrictModel with ``kind: Literal[kind]``).
     Paper : type or None
         The pydantic model of the ``paper:`` section the report compares against (None: no paper).
+    Design : type
+        The method's :class:`~servosynth.design.Design` subclass (``method: Literal[kind] = kind``):
+        what ``synth`` returns and its gains file reads back into.
     plants : tuple of str
         Plant ``model`` names this method accepts (a method may accept more by overriding
         :meth:`accepts`, e.g. every plant that builds a linear model).
@@ -121,6 +127,7 @@ class Method:
     title: ClassVar[str]
     Spec: ClassVar[type[StrictModel]]
     Paper: ClassVar[type[StrictModel] | None] = None
+    Design: ClassVar[type[Design]]
     plants: ClassVar[tuple[str, ...]]
     requirements: ClassVar[frozenset[str]] = frozenset()
     commands: ClassVar[tuple[Command, ...]] = ()
@@ -142,6 +149,10 @@ class Method:
         tag = cls.Spec.model_fields.get("kind")
         if tag is None or getattr(tag.annotation, "__args__", (None,))[0] != cls.kind:
             raise TypeError(f"method class {cls.__name__}: Spec needs kind: Literal[{cls.kind!r}]")
+        if cls.Design.model_fields["method"].default != cls.kind:
+            raise TypeError(
+                f"method class {cls.__name__}: Design needs method: Literal[{cls.kind!r}] = {cls.kind!r}"
+            )
         for o in cls.synth_options:
             if o.field not in cls.Spec.model_fields:
                 raise TypeError(f"method class {cls.__name__}: synth option {o.flag} names no field of Spec")
@@ -160,39 +171,54 @@ class Method:
         """Named sweep factors the method adds to the plant's (e.g. a loop's sensor lag)."""
         return {}
 
+    def structure(self, spec) -> Structure:
+        """The controller structure the spec states (Kim: ``T``, ``h``, ``n_delays``, integrators).
+
+        The one place a command reads it from the spec: a design carries it from ``synth`` on, and a
+        gains file whose structure does not fit this one is refused.
+        """
+
     def gain_names(self, spec) -> tuple[str, ...]:
         """The exact set of gain names this spec's controller takes (a gains file must match it)."""
+        return self.structure(spec).gain_names
+
+    def gains_of(self, spec, design) -> Design | Gains:
+        """``design`` as a :class:`~servosynth.design.Design` or :class:`~servosynth.design.Gains`; a
+        plain mapping of gains is taken with the spec's structure."""
+        if isinstance(design, Mapping):
+            return Gains(self.kind, self.structure(spec), {k: float(v) for k, v in design.items()})
+        return design
 
     # -- computing ----------------------------------------------------------------------------------
-    def synth(self, spec) -> DesignResult:
+    def synth(self, spec) -> Design:
         """Design the controller of ``spec``."""
 
-    def verify(self, spec, gains: dict[str, float]) -> VerificationResult:
-        """Simulate the nonlinear sampled-data loop with ``gains`` and check the requirements."""
+    def verify(self, spec, design: Design | Gains) -> VerificationResult:
+        """Simulate the nonlinear sampled-data loop of ``design`` and check the spec's requirements."""
 
-    def evaluate_point(self, spec, gains: dict[str, float], options: dict) -> dict[str, float]:
-        """One sweep point: the :data:`METRICS` of ``spec`` (a point already applied) under ``gains``.
+    def evaluate_point(self, spec, design: Design | Gains, options: dict) -> dict[str, float]:
+        """One sweep point: the :data:`METRICS` of ``spec`` (a point already applied) under ``design``.
 
         ``options`` holds the run options the point's factors set (e.g. a simulated payload).
         """
 
-    def controller(self, spec, gains: dict[str, float]) -> Any:
+    def controller(self, spec, design: Design | Gains) -> Any:
         """The sampled-data controller (``T``, ``initial_state``, ``step``) a diagnosis replays, if any."""
         return None
 
     # -- presenting ---------------------------------------------------------------------------------
-    def summary(self, design: DesignResult) -> str:
+    def summary(self, design: Design) -> str:
         """The table ``synth`` prints."""
 
     def verify_summary(self, result: VerificationResult) -> str:
         """The table ``verify`` prints."""
 
-    def report_sections(self, spec, design: DesignResult, ctx: dict) -> list:
+    def report_sections(self, spec, design: Design, ctx: dict) -> list:
         """The method's report sections (:class:`servosynth.blocks.Section`) after the spec.
 
         ``ctx`` carries ``quick`` and collects what :meth:`paper_rows` reuses.
         """
 
-    def paper_rows(self, spec, design: DesignResult, ctx: dict) -> list:
+    def paper_rows(self, spec, design: Design, ctx: dict) -> list:
         """Rows of the report's paper-versus-servosynth table (:class:`servosynth.blocks.PaperRow`)."""
         return []

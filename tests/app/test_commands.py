@@ -152,7 +152,7 @@ def test_tune_limit_cycle_on_an_unstable_loop_says_so_and_exits_1(tmp_path):
 
 
 def test_tune_limit_cycle_needs_a_method_with_that_step(tmp_path):
-    from servosynth.methods.robust_deterministic.method import GAIN_NAMES
+    from servosynth.methods.robust_deterministic.design import GAIN_NAMES
 
     spec = EXAMPLES / "kang_scara.yaml"
     gains = _gains_file(tmp_path / "g.json", dict.fromkeys(GAIN_NAMES, 1.0))
@@ -170,8 +170,8 @@ def test_kang_synth_brackets_mu_star_by_simulation(spec_file, tmp_path, kang_mu_
     """``method.mu_star_simulation`` through ``synth``: the Fig. 5 (continuous) design from the bracket
     (5, √30) in one geometric step, the notes' runs at 5, 5.48 and 5.23 μ."""
     from servosynth import methods
+    from servosynth.design import Design
     from servosynth.plants.kang_scara import MU_PAPER
-    from servosynth.results import design_from_json
     from servosynth.spec import load_spec
 
     data = example_data("kang_scara")
@@ -198,7 +198,7 @@ def test_kang_synth_brackets_mu_star_by_simulation(spec_file, tmp_path, kang_mu_
     assert [r[2] for r in runs] == [r[2] for r in kang_mu_star.runs]
     assert "μ* by simulation: stable at 5 μ, unstable at 5.23 μ" in res.stdout
     # against the paper (stable at 2 μ, unstable at 4 μ): our model is still stable at 5 μ
-    rows = methods.get("robust_deterministic").paper_rows(load_spec(spec), design_from_json(g), {})
+    rows = methods.get("robust_deterministic").paper_rows(load_spec(spec), Design.from_json(g), {})
     row = next(r for r in rows if r.quantity == "μ*/μ by simulation")
     assert (row.paper, row.servosynth, row.verdict) == ("stable at 2, unstable at 4", "(5, 5.233)", "FAIL")
 

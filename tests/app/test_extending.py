@@ -13,7 +13,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 import pytest
@@ -22,11 +22,12 @@ from pydantic import Field
 
 from servosynth import cli, methods, plant_specs, spec
 from servosynth.blocks import Section, table
+from servosynth.design import Design, Structure
 from servosynth.methods.base import Command, Method, SynthOption
 from servosynth.plant_specs.base import PlantSpec
 from servosynth.plants import FrictionElement, LinearPlant
 from servosynth.plants.parameters import Parameter, Role
-from servosynth.results import DesignResult, Outcome, Requirement, VerificationResult
+from servosynth.results import Outcome, Requirement, VerificationResult
 from servosynth.spec_base import StrictModel
 
 
@@ -77,6 +78,22 @@ class _PI:
         return self.Kp * e + self.Ki * xi, xi + self.T * e
 
 
+class ToyStructure(Structure):
+    """The toy law's structure: its sample time T (s)."""
+
+    sources: ClassVar[dict[str, tuple[str, str]]] = {"T": ("sample_time", "s")}
+    T: float
+
+    @property
+    def gain_names(self):
+        return ("Kp", "Ki")
+
+
+class ToyDesign(Design):
+    method: Literal["toy_pi"] = "toy_pi"
+    structure: ToyStructure
+
+
 class ToyGainSpec(StrictModel):
     kind: Literal["toy_pi"]
     pole: float = Field(0.9, gt=0, lt=1, description="closed-loop pole of the sampled loop")
@@ -86,62 +103,64 @@ class ToyPI(Method):
     kind = "toy_pi"
     title = "a toy PI law by pole placement"
     Spec = ToyGainSpec
+    Design = ToyDesign
     plants = ("toy_speed_loop",)
     requirements = frozenset({"overshoot"})
     commands = (Command("toy-settle", "the final value of the toy's step", "settle"),)
     synth_options = (SynthOption("pole", "P", "place the closed-loop pole at P", "pole to place"),)
 
-    def gain_names(self, spec):
-        return ("Kp", "Ki")
+    def structure(self, spec):
+        return ToyStructure(T=spec.sample_time)
 
-    def controller(self, spec, gains):
-        return _PI(spec.sample_time, gains["Kp"], gains["Ki"])
+    def controller(self, spec, design):
+        law = self.gains_of(spec, design)
+        return _PI(law.structure.T, law.gains["Kp"], law.gains["Ki"])
 
     def synth(self, spec):
-        p = spec.plant
-        a = math.exp(-spec.sample_time / p.tau)
+        s, p = self.structure(spec), spec.plant
+        a = math.exp(-s.T / p.tau)
         b = p.gain * (1 - a)
         Kp = (a - spec.method.pole) / b  # deadbeat-free first-order placement, integral slow
-        return DesignResult(
-            self.kind,
-            {"Kp": Kp, "Ki": 0.2 * Kp / p.tau},
-            "placed",
-            Outcome.OK,
-            True,
-            None,
-            abs(a - b * Kp),
-            "pole of the proportional loop",
+        return ToyDesign(
+            structure=s,
+            gains={"Kp": Kp, "Ki": 0.2 * Kp / p.tau},
+            status="placed",
+            outcome=Outcome.OK,
+            success=True,
+            spectral_radius=abs(a - b * Kp),
+            spectral_radius_meaning="pole of the proportional loop",
             control_law="u = Kp e + Ki ∫e",
         )
 
     def summary(self, design):
         return f"toy PI: Kp {design.gains['Kp']:.4g}, Ki {design.gains['Ki']:.4g}"
 
-    def _run(self, spec, gains):
+    def _run(self, spec, design):
         from servosynth.verification.references import Step
         from servosynth.verification.simulate import simulate
 
         return simulate(
             spec.plant.build(),
-            self.controller(spec, gains),
+            self.controller(spec, design),
             Step(1.0),
             3.0,
             loop=spec.verification.loop_options(),
         )
 
-    def verify(self, spec, gains):
-        sol = self._run(spec, gains)
+    def verify(self, spec, design):
+        sol = self._run(spec, design)
         over = max(float(sol.y.max()) - 1.0, 0.0)
         req = {"stable": Requirement(None, None, bool(np.all(np.isfinite(sol.y))))}
         if spec.requirements.overshoot is not None:
             req["overshoot"] = Requirement.upper(over, spec.requirements.overshoot)
+        gains = self.gains_of(spec, design).gains
         return VerificationResult(self.kind, dict(gains), req, extra={"final": float(sol.y[-1])})
 
     def verify_summary(self, result):
         return f"toy verify: final {result.extra['final']:.4g}"
 
-    def evaluate_point(self, spec, gains, options):
-        sol = self._run(spec, gains)
+    def evaluate_point(self, spec, design, options):
+        sol = self._run(spec, design)
         return {
             "stable": True,
             "limit_cycle_amplitude": 0.0,
@@ -150,8 +169,8 @@ class ToyPI(Method):
             "peak_effort": float(np.abs(sol.u).max()),
         }
 
-    def settle(self, spec, gains):
-        return {"final": float(self._run(spec, gains).y[-1])}
+    def settle(self, spec, design):
+        return {"final": float(self._run(spec, design).y[-1])}
 
     def settle_summary(self, result):
         return f"toy settles at {result['final']:.4g}"

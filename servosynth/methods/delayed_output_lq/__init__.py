@@ -6,8 +6,9 @@ cost (8) under a spectral-radius bound, the nonlinear sampled-data loop with sti
 for verification, the hybrid describing function at every friction element, and the readjustment of
 section IV (``tune-limit-cycle``).
 
-:mod:`.spec` holds the spec and paper sections, :mod:`.problems` the design problems a spec poses,
-:mod:`.method` the :class:`DelayedOutputLQ` method and :mod:`.report` its report sections.
+:mod:`.spec` holds the spec and paper sections, :mod:`.design` the design ``synth`` returns
+(:class:`~.design.KimDesign`), :mod:`.problems` the design problems a spec poses, :mod:`.method` the
+:class:`DelayedOutputLQ` method and :mod:`.report` its report sections.
 """
 
 from servosynth.methods.delayed_output_lq.method import DelayedOutputLQ

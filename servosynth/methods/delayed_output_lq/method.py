@@ -8,27 +8,38 @@ import numpy as np
 
 from servosynth.errors import DesignFailure, InputError
 from servosynth.methods.base import Command, Method, SynthOption
+from servosynth.methods.delayed_output_lq.design import (
+    BindingRow,
+    KimDesign,
+    KimStructure,
+    ParetoRow,
+    PlantMember,
+    PredictedLimitCycle,
+    SolverReport,
+)
 from servosynth.methods.delayed_output_lq.problems import (
     SPECTRAL_RADIUS_MEANING,
     LabelledChecks,
     control_law,
-    controller_from,
+    controller,
     designs_for_requirements,
-    evaluate_gains,
     linear_requirements,
+    paper_evaluation,
     plant_set,
     problem,
     robust_problem,
+    sampled_loop,
     simulate_loop,
+    spectral_radius_bound,
     structure,
-    structure_json,
+    weight,
     worst_requirements,
 )
 from servosynth.methods.delayed_output_lq.spec import DelayedOutputLQSpec, DelayedOutputPaper
 from servosynth.plant_specs.base import Factor
 from servosynth.plants.linear import LinearPlant
-from servosynth.results import DesignResult, Outcome, Requirement, VerificationResult, failed_requirements
-from servosynth.spec_base import as_array, as_matrix, check_psd, key_path
+from servosynth.results import Outcome, Requirement, VerificationResult, failed_requirements
+from servosynth.spec_base import as_array, check_psd, key_path
 from servosynth.synthesis.delayed_output import DelayedOutputController
 
 MAX_LOOP_ORDER = 60
@@ -56,11 +67,30 @@ def _prediction_agreement(predicted: list[dict], simulated, t_final: float, tail
     )
 
 
+def _member(p) -> PlantMember:
+    """One plant of the set (a synthesis :class:`~servosynth.synthesis.robust.PlantReport`) as the
+    design records it."""
+    lc = p.predicted_limit_cycle
+    return PlantMember(
+        label=p.label,
+        parameters=dict(p.parameters),
+        cost=p.cost,
+        spectral_radius=p.spectral_radius,
+        requirements={k: Requirement(r.value, r.limit, r.passed) for k, r in p.requirements.items()},
+        predicted_limit_cycle=None if lc is None else PredictedLimitCycle(**lc),
+        margins=dict(p.margins),
+    )
+
+
 class DelayedOutputLQ(Method):
+    """Kim's delayed-output LQ design; its structure is ``T`` (the spec's ``sample_time``), ``h``,
+    ``n_delays`` and the number of error integrators."""
+
     kind = "delayed_output_lq"
     title = "delayed-output digital tracking with error integrators (Kim)"
     Spec = DelayedOutputLQSpec
     Paper = DelayedOutputPaper
+    Design = KimDesign
     plants = ("kim_flexible_joint", "linear")
     requirements = frozenset(
         {
@@ -99,6 +129,7 @@ class DelayedOutputLQ(Method):
         if spec.sample_time is None:
             raise ValueError("sample_time: required for method delayed_output_lq")
         m = spec.method
+        s = structure(spec)
         plant = spec.plant.build()
         if not np.any(plant.C):
             raise ValueError("plant.C: is zero, so the output sees no state")
@@ -109,12 +140,11 @@ class DelayedOutputLQ(Method):
                 f"method.h: the delay line holds n_delays·h = {m.n_delays * m.h} samples, a closed loop of "
                 f"order {order}; the exact cost handles order <= {MAX_LOOP_ORDER} (a smaller h or n_delays)"
             )
-        Q = as_matrix(m.Q, "method.Q", (n + m.integrators, n + m.integrators))
-        check_psd(Q, "method.Q")
+        check_psd(weight(spec, plant, s), "method.Q")
         v = spec.verification
-        if not v.computational_delay < spec.sample_time:
+        if not v.computational_delay < s.T:
             raise ValueError(
-                f"verification.computational_delay: must be below sample_time ({spec.sample_time:g} s), "
+                f"verification.computational_delay: must be below sample_time ({s.T:g} s), "
                 f"got {v.computational_delay:g} s"
             )
         m = spec.method
@@ -134,13 +164,11 @@ class DelayedOutputLQ(Method):
                 plant_set(spec)
             except InputError as exc:
                 raise ValueError(f"method.plant_set: {exc.problem}") from None
-        if v.t_final < 2 * spec.sample_time:
+        if v.t_final < 2 * s.T:
             raise ValueError(
-                f"verification.t_final: must span at least two samples ({2 * spec.sample_time:g} s), "
-                f"got {v.t_final:g} s"
+                f"verification.t_final: must span at least two samples ({2 * s.T:g} s), got {v.t_final:g} s"
             )
-        prob, _ = problem(spec)
-        loop = prob.loop
+        loop = sampled_loop(plant, s)  # stabilisability and detectability: the design problem is not built
         for mode in np.linalg.eigvals(loop.A0):
             if abs(mode) < 1.0 - 1e-12:
                 continue
@@ -152,9 +180,9 @@ class DelayedOutputLQ(Method):
                 if np.linalg.matrix_rank(M, tol=1e-9 * max(1.0, np.abs(M).max())) < shift.shape[0]:
                     raise ValueError(
                         f"plant: the sampled plant with integrators is not {what}: mode {complex(mode):.4g} "
-                        f"at T = {spec.sample_time:g} s"
+                        f"at T = {s.T:g} s"
                     )
-        names = self.gain_names(spec)
+        names = s.gain_names
         if spec.paper is not None:
             sets = {"paper.gains": spec.paper.gains or {}}
             sets.update({f"paper.table1.{k}.gains": row.gains for k, row in spec.paper.table1.items()})
@@ -183,11 +211,11 @@ class DelayedOutputLQ(Method):
                         f"{spec.paper.friction_element!r} (has: {', '.join(elements) or 'none'})"
                     )
 
-    def gain_names(self, spec) -> tuple[str, ...]:
-        return structure(spec).gain_names
+    def structure(self, spec) -> KimStructure:
+        return structure(spec)
 
-    def controller(self, spec, gains):
-        return controller_from(spec, gains)
+    def controller(self, spec, design) -> DelayedOutputController:
+        return controller(self.gains_of(spec, design))
 
     def sweep_factors(self, spec) -> dict[str, Factor]:
         def sensor_lag(data, v, opts):
@@ -205,11 +233,12 @@ class DelayedOutputLQ(Method):
         }
 
     # -- synth ------------------------------------------------------------------------------------
-    def synth(self, spec) -> DesignResult:
+    def synth(self, spec) -> KimDesign:
         t0 = time.perf_counter()
+        s = structure(spec)
         if designs_for_requirements(spec):
-            return self._synth_robust(spec, t0)
-        prob, why = problem(spec)
+            return self._synth_robust(spec, s, t0)
+        prob, why = problem(spec, s)
         ok, bad = prob.is_stabilizable()
         if not ok:
             modes = ", ".join(f"{complex(z):.4g}" for z in bad)
@@ -221,27 +250,7 @@ class DelayedOutputLQ(Method):
             raise DesignFailure(str(exc)) from None
         except RuntimeError as exc:
             raise DesignFailure(f"solver failed: {exc}") from None
-        req, metrics = linear_requirements(spec, prob, res.controller.gains)
-        extra = {
-            "structure": structure_json(prob.structure),
-            "initial_condition": res.initial_condition,
-            "max_spectral_radius": res.max_spectral_radius,
-            "max_spectral_radius_reason": why,
-            "constraint_active": res.constraint_active,
-            "solver": {
-                "name": "ipopt",
-                "status": res.status,
-                "iterations": res.iterations,
-                "gradient_norm": res.gradient_norm,
-                "lagrangian_gradient_norm": res.lagrangian_gradient_norm,
-                "n_starts": res.n_starts,
-                "n_converged": res.n_converged,
-                "wall_time_s": res.wall_time_s,
-            },
-            "linear_step": metrics,
-        }
-        if spec.paper is not None and spec.paper.gains:
-            extra["paper"] = evaluate_gains(spec, spec.paper.gains)
+        req, metrics = linear_requirements(spec, prob.loop, res.controller.gains)
         failure = None
         if not res.success:
             outcome = Outcome.SOLVER_FAILED
@@ -254,28 +263,49 @@ class DelayedOutputLQ(Method):
             failure = "requirement failed on the linear sampled loop: " + ", ".join(failed_requirements(req))
         else:
             outcome = Outcome.OK
-        return DesignResult(
-            method=self.kind,
+        return KimDesign(
+            structure=s,
             gains=res.gains,
-            status=res.status,
-            outcome=outcome,
-            success=res.success,
             cost=res.cost,
             spectral_radius=res.spectral_radius,
             spectral_radius_meaning=SPECTRAL_RADIUS_MEANING,
+            status=res.status,
+            outcome=outcome,
+            success=res.success,
             requirements=req,
-            control_law=control_law(spec),
+            control_law=control_law(spec, s),
             timings_s={"solve": res.wall_time_s, "total": time.perf_counter() - t0},
             failure=failure,
-            extra=extra,
+            initial_condition=res.initial_condition,
+            max_spectral_radius=res.max_spectral_radius,
+            max_spectral_radius_reason=why,
+            constraint_active=res.constraint_active,
+            solver=SolverReport(
+                status=res.status,
+                iterations=res.iterations,
+                gradient_norm=res.gradient_norm,
+                lagrangian_gradient_norm=res.lagrangian_gradient_norm,
+                n_starts=res.n_starts,
+                n_converged=res.n_converged,
+                wall_time_s=res.wall_time_s,
+            ),
+            linear_step=metrics,
+            paper=self._paper_evaluation(spec, prob),
         )
 
-    def _synth_robust(self, spec, t0) -> DesignResult:
+    @staticmethod
+    def _paper_evaluation(spec, prob):
+        """The paper's eq (11) gains under the spec's cost, when the spec gives them."""
+        if spec.paper is None or not spec.paper.gains:
+            return None
+        return paper_evaluation(spec, prob, spec.paper.gains)
+
+    def _synth_robust(self, spec, s: KimStructure, t0: float) -> KimDesign:
         """The requirement-constrained design over the plant set (the nominal plant alone without one)."""
         from servosynth.synthesis.robust import ACTIVE_TOL
 
         m = spec.method
-        rp, why = robust_problem(spec)
+        rp, why = robust_problem(spec, s)
         for member in rp.members:
             ok, bad = member.is_stabilizable()
             if not ok:
@@ -292,10 +322,9 @@ class DelayedOutputLQ(Method):
             raise DesignFailure(str(exc)) from None
         except RuntimeError as exc:
             raise DesignFailure(f"solver failed: {exc}") from None
-        d = res.as_dict()
         nominal = res.plants[rp.plant_set.nominal]
         prob = rp.members[rp.plant_set.nominal]
-        _, metrics = linear_requirements(spec, prob, res.controller.gains)
+        _, metrics = linear_requirements(spec, prob.loop, res.controller.gains)
         req = worst_requirements(res.plants)
         converged = res.status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
         if not converged:
@@ -305,54 +334,57 @@ class DelayedOutputLQ(Method):
             outcome, failure = Outcome.REQUIREMENT_FAILED, res.verdict
         else:
             outcome, failure = Outcome.OK, None
-        extra = {
-            "structure": structure_json(rp.structure),
-            "initial_condition": m.initial_condition,
-            "max_spectral_radius": rp.rmax,
-            "max_spectral_radius_reason": why,
-            "constraint_active": max(p.spectral_radius for p in res.plants) >= rp.rmax * (1 - ACTIVE_TOL),
-            "solver": d["solver"],
-            "linear_step": metrics,
-            "objective": res.objective,
-            "worst_plant": res.worst_plant,
-            "feasible": res.feasible,
-            "compromise": res.compromise,
-            "verdict": res.verdict,
-            "binding": d["binding"],
-            "plant_set": d["plant_set"],
-            "nominal_plant": nominal.label,
-        }
-        if front is not None:
-            extra["pareto"] = front.table()
-            if front.note:
-                extra["pareto_note"] = front.note
-        if spec.paper is not None and spec.paper.gains:
-            extra["paper"] = evaluate_gains(spec, spec.paper.gains)
         spread = "largest over the plant set" if len(res.plants) > 1 else "the nominal plant"
-        return DesignResult(
-            method=self.kind,
+        paper = None
+        if spec.paper is not None and spec.paper.gains:
+            paper = paper_evaluation(spec, problem(spec, s)[0], spec.paper.gains)
+        return KimDesign(
+            structure=s,
             gains=res.gains,
-            status=res.status,
-            outcome=outcome,
-            success=converged,
             cost=res.objective_value,
             spectral_radius=max(p.spectral_radius for p in res.plants),
             spectral_radius_meaning=f"{SPECTRAL_RADIUS_MEANING} ({spread})",
+            status=res.status,
+            outcome=outcome,
+            success=converged,
             requirements=req,
-            control_law=control_law(spec),
+            control_law=control_law(spec, s),
             timings_s={"solve": res.wall_time_s, "total": time.perf_counter() - t0},
             failure=failure,
-            extra=extra,
+            initial_condition=m.initial_condition,
+            max_spectral_radius=rp.rmax,
+            max_spectral_radius_reason=why,
+            constraint_active=max(p.spectral_radius for p in res.plants) >= rp.rmax * (1 - ACTIVE_TOL),
+            solver=SolverReport(
+                status=res.status,
+                iterations=res.iterations,
+                gradient_norm=res.gradient_norm,
+                lagrangian_gradient_norm=res.lagrangian_gradient_norm,
+                n_starts=res.n_starts,
+                n_converged=res.n_converged,
+                wall_time_s=res.wall_time_s,
+            ),
+            linear_step=metrics,
+            objective=res.objective,
+            worst_plant=res.worst_plant,
+            feasible=res.feasible,
+            compromise=res.compromise,
+            verdict=res.verdict,
+            binding=[BindingRow(**b.as_dict()) for b in res.binding],
+            plant_set=[_member(p) for p in res.plants],
+            nominal_plant=nominal.label,
+            pareto=None if front is None else [ParetoRow(**row) for row in front.table()],
+            pareto_note=front.note if front is not None and front.note else None,
+            paper=paper,
         )
 
-    def summary(self, design: DesignResult) -> str:
-        r = design.to_json()
-        lines = [f"method: {self.kind}   initial condition: {r['initial_condition']}"]
-        paper = r.get("paper", {}).get("gains", {})
-        lines.append(f"  {'gain':<6}{'servosynth':>14}" + (f"{'paper':>12}" if paper else ""))
-        for k, v in r["gains"].items():
-            lines.append(f"  {k:<6}{v:>14.5g}" + (f"{paper[k]:>12.5g}" if paper else ""))
-        p = r.get("paper", {})
+    def summary(self, design: KimDesign) -> str:
+        d = design
+        lines = [f"method: {self.kind}   initial condition: {d.initial_condition}"]
+        p = d.paper
+        lines.append(f"  {'gain':<6}{'servosynth':>14}" + (f"{'paper':>12}" if p else ""))
+        for k, v in d.gains.items():
+            lines.append(f"  {k:<6}{v:>14.5g}" + (f"{p.gains[k]:>12.5g}" if p else ""))
 
         def row(label, ours, theirs, fmt="{:.6g}"):
             s = f"  {label:<22}{fmt.format(ours):>14}"
@@ -360,44 +392,44 @@ class DelayedOutputLQ(Method):
                 s += f"{fmt.format(theirs):>12}"
             return s
 
-        lines.append(row("cost J", r["cost"], p.get("cost")))
+        lines.append(row("cost J", d.cost, p.cost if p else None))
         lines.append(
-            row("spectral radius", r["spectral_radius"], p.get("spectral_radius"))
-            + f"   (bound {r['max_spectral_radius']:.4g}"
-            + (", active)" if r["constraint_active"] else ")")
+            row("spectral radius", d.spectral_radius, p.spectral_radius if p else None)
+            + f"   (bound {d.max_spectral_radius:.4g}"
+            + (", active)" if d.constraint_active else ")")
         )
-        for name, q in r["requirements"].items():
-            theirs = p.get("requirements", {}).get(name, {}).get("value")
-            verdict = "pass" if q["pass"] else "FAIL"
-            lines.append(row(name, q["value"], theirs) + f"   limit {q['limit']:g}: {verdict}")
-        s = r["solver"]
+        for name, q in d.requirements.items():
+            theirs = p.requirements[name].value if p and name in p.requirements else None
+            verdict = "pass" if q.passed else "FAIL"
+            lines.append(row(name, q.value, theirs) + f"   limit {q.limit:g}: {verdict}")
+        s = d.solver
         lines.append(
-            f"  solver: {s['status']} after {s['iterations']} iterations, |grad L| = "
-            f"{s['lagrangian_gradient_norm']:.2e}, {s['n_converged']}/{s['n_starts']} starts converged, "
-            f"{s['wall_time_s']:.2f} s"
+            f"  solver: {s.status} after {s.iterations} iterations, |grad L| = "
+            f"{s.lagrangian_gradient_norm:.2e}, {s.n_converged}/{s.n_starts} starts converged, "
+            f"{s.wall_time_s:.2f} s"
         )
-        members = r.get("plant_set") or []
+        members = d.plant_set or []
         if len(members) > 1:
-            lines.append(f"  plant set ({r['objective']} cost; worst: {r['worst_plant']}):")
-            for p in members:
-                lc = (p.get("predicted_limit_cycle") or {}).get("M1")
-                fails = [k for k, q in p["requirements"].items() if not q["pass"]]
+            lines.append(f"  plant set ({d.objective} cost; worst: {d.worst_plant}):")
+            for mb in members:
+                lc = mb.predicted_limit_cycle.M1 if mb.predicted_limit_cycle else None
+                fails = [k for k, q in mb.requirements.items() if not q.passed]
                 lines.append(
-                    f"    {p['label']:<36} J {p['cost']:<10.5g} rho {p['spectral_radius']:.4f}  "
+                    f"    {mb.label:<36} J {mb.cost:<10.5g} rho {mb.spectral_radius:.4f}  "
                     f"M1 {'—' if lc is None else f'{lc:.3g}'}  "
                     + ("FAIL " + ", ".join(fails) if fails else "pass")
                 )
-        if r.get("verdict"):
-            lines.append(f"  verdict: {r['verdict']}")
-        for row in r.get("pareto") or []:
-            bound = "—" if row["M1_bound"] is None else f"{row['M1_bound']:.4g}"
+        if d.verdict:
+            lines.append(f"  verdict: {d.verdict}")
+        for pt in d.pareto or []:
+            bound = "—" if pt.M1_bound is None else f"{pt.M1_bound:.4g}"
             lines.append(
-                f"  pareto: M1 bound {bound:<10} cost {row['objective_value']:<10.5g} worst M1 "
-                f"{row['worst_M1']:.4g} ({row['status']})"
+                f"  pareto: M1 bound {bound:<10} cost {pt.objective_value:<10.5g} worst M1 "
+                f"{pt.worst_M1:.4g} ({pt.status})"
             )
-        if r.get("pareto_note"):
-            lines.append(f"  pareto: {r['pareto_note']}")
-        lines.append(f"  control law: {r['control_law']}")
+        if d.pareto_note:
+            lines.append(f"  pareto: {d.pareto_note}")
+        lines.append(f"  control law: {d.control_law}")
         return "\n".join(lines)
 
     # -- verify -----------------------------------------------------------------------------------
@@ -437,14 +469,15 @@ class DelayedOutputLQ(Method):
                 out[name] = Requirement.upper(value, limit)
         return out
 
-    def verify(self, spec, gains) -> VerificationResult:
+    def verify(self, spec, design) -> VerificationResult:
         """Step and ramp on the nonlinear sampled-data loop at every plant of the set (the worst reported);
         limit cycles predicted per friction element at the nominal plant."""
         from servosynth.synthesis.describing_function import predict_limit_cycles
 
         t0 = time.perf_counter()
         v = spec.verification
-        c = controller_from(spec, gains)
+        law = self.gains_of(spec, design)
+        c = controller(law)
         plants = plant_set(spec)
         plant = plants.plants[plants.nominal]
         with np.errstate(all="ignore"):  # an unstable loop overflows: reported below, not warned
@@ -454,18 +487,17 @@ class DelayedOutputLQ(Method):
         if plant.friction and v.friction:
             for fe in plant.friction:
                 predicted += [p.as_dict() for p in predict_limit_cycles(plant, c, cut=fe.name)]
-        prob, _ = problem(spec)
-        requirements = self._nonlinear_requirements(spec, c, x, prob.loop.spectral_radius(c.gains))
+        rho = sampled_loop(spec.plant.build(), law.structure).spectral_radius(c.gains)
+        requirements = self._nonlinear_requirements(spec, c, x, rho)
         members = []
         if len(plants) > 1:
-            from servosynth.synthesis.delayed_output_lq import DelayedOutputProblem
             from servosynth.synthesis.robust import RequirementCheck
 
             reports = []
             for label, par, p in zip(plants.labels, plants.parameters, plants.plants, strict=True):
                 with np.errstate(all="ignore"):
                     xp = x if p is plant else self._loop_checks(spec, c, p)
-                rho = DelayedOutputProblem(p, prob.structure, prob.Q, prob.R).loop.spectral_radius(c.gains)
+                rho = sampled_loop(p, law.structure).spectral_radius(c.gains)
                 reqs = self._nonlinear_requirements(spec, c, xp, rho)
                 lcp = xp["limit_cycle"]
                 members.append(
@@ -559,9 +591,10 @@ class DelayedOutputLQ(Method):
         lines.append("verdict: " + ("all requirements hold" if r["passed"] else "requirements fail"))
         return "\n".join(lines)
 
-    def evaluate_point(self, spec, gains, options) -> dict:
-        c = controller_from(spec, gains)
-        rho = problem(spec)[0].loop.spectral_radius(c.gains)
+    def evaluate_point(self, spec, design, options) -> dict:
+        law = self.gains_of(spec, design)
+        c = controller(law)
+        rho = sampled_loop(spec.plant.build(), law.structure).spectral_radius(c.gains)
         x = self._loop_checks(spec, c)
         if not x["stability"].finite:
             return {
@@ -580,18 +613,20 @@ class DelayedOutputLQ(Method):
         }
 
     # -- tune-limit-cycle: section IV's readjustment, automated ---------------------------------------
-    def tune_limit_cycle(self, spec, gains) -> dict:
+    def tune_limit_cycle(self, spec, design) -> dict:
         from servosynth.verification.tuning import readjust_gains
 
-        c = controller_from(spec, gains)
-        prob, why = problem(spec)
-        if not prob.plant.friction:
+        law = self.gains_of(spec, design)
+        c = controller(law)
+        plant = spec.plant.build()
+        rmax, why = spectral_radius_bound(spec, law.structure)
+        if not plant.friction:
             raise InputError("plant", "has no friction element, so there is no limit cycle to shrink")
         r = spec.requirements
         res = readjust_gains(
-            prob.plant,
+            plant,
             c,
-            max_spectral_radius=prob.max_spectral_radius,
+            max_spectral_radius=rmax,
             overshoot_max=r.overshoot if r.overshoot is not None else 0.2,
             settling_time_max=r.settling_time if r.settling_time is not None else 5.0,
             step_amplitude=spec.verification.step,
@@ -626,7 +661,7 @@ class DelayedOutputLQ(Method):
             "predicted_M1": {"before": res.predicted_before, "after": res.predicted_after},
             "simulated": {"before": lc(res.simulated_before), "after": lc(res.simulated_after)},
             "linear": {"before": linear(res.before), "after": linear(res.after)},
-            "control_law": control_law(spec),
+            "control_law": control_law(spec, law.structure),
             "timings_s": {"total": res.wall_time_s},
             "wall_time_s": res.wall_time_s,
         }
@@ -635,9 +670,9 @@ class DelayedOutputLQ(Method):
             from servosynth.verification.tuning import evaluate_gains as tuning_eval
             from servosynth.verification.tuning import simulated_limit_cycle
 
-            l3 = DelayedOutputController.from_dict(prob.structure, table1["L3"].gains)
-            m3 = tuning_eval(prob.plant, l3)
-            s3 = simulated_limit_cycle(prob.plant, l3, step_amplitude=spec.verification.step)
+            l3 = DelayedOutputController.from_dict(law.structure.sampled, table1["L3"].gains)
+            m3 = tuning_eval(plant, l3)
+            s3 = simulated_limit_cycle(plant, l3, step_amplitude=spec.verification.step)
             out["paper_L3"] = {
                 "gains": l3.gains_dict(),
                 "predicted_M1": m3.M1,

@@ -1,4 +1,9 @@
-"""The design problems a ``delayed_output_lq`` spec poses: structure, LQ problem, plant set, linear checks."""
+"""The design problems a ``delayed_output_lq`` spec poses: structure, LQ problem, plant set, linear checks.
+
+:func:`structure` is where a spec's ``sample_time``, ``h``, ``n_delays`` and ``integrators`` are read;
+everything after it takes that structure (a design carries it on), so the ``T`` a gains file states is
+the one its simulations run at.
+"""
 
 from __future__ import annotations
 
@@ -8,10 +13,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from servosynth.errors import InputError
+from servosynth.methods.delayed_output_lq.design import (
+    KimStructure,
+    LinearStep,
+    PaperEvaluation,
+)
 from servosynth.results import Requirement
 from servosynth.spec_base import as_matrix
-from servosynth.synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
-from servosynth.synthesis.delayed_output_lq import DelayedOutputProblem, default_max_spectral_radius
+from servosynth.synthesis.delayed_output import AugmentedLoop, DelayedOutputController, augment
 
 SPECTRAL_RADIUS_MEANING = (
     "spectral radius of the closed-loop matrix of the sampled plant, integrators and delay line"
@@ -21,32 +30,51 @@ SPECTRAL_RADIUS_MEANING = (
 # -- the spec's design problem --------------------------------------------------------------------
 
 
-def structure(spec) -> DelayedOutputStructure:
+def structure(spec) -> KimStructure:
+    """The controller structure the spec states (its ``sample_time`` and method section)."""
     m = spec.method
-    return DelayedOutputStructure(spec.sample_time, m.h, m.n_delays, m.integrators)
+    return KimStructure(T=spec.sample_time, h=m.h, n_delays=m.n_delays, integrators=m.integrators)
 
 
-def problem(spec) -> tuple[DelayedOutputProblem, str]:
-    """The design problem of a spec and why its spectral-radius bound has the value it has."""
+def weight(spec, plant, s: KimStructure) -> np.ndarray:
+    """``method.Q`` as the weight on (x, integrators) of the cost (8), (n + m) x (n + m)."""
+    n = plant.n_states + s.integrators
+    return as_matrix(spec.method.Q, "method.Q", (n, n))
+
+
+def spectral_radius_bound(spec, s: KimStructure) -> tuple[float, str]:
+    """The bound on the closed-loop spectral radius at ``s`` and why it has that value."""
+    if spec.method.max_spectral_radius is not None:
+        return spec.method.max_spectral_radius, "method.max_spectral_radius from the spec"
+    from servosynth.synthesis.delayed_output_lq import default_max_spectral_radius
+
+    return default_max_spectral_radius(s.T, spec.requirements.settling_time)
+
+
+def problem(spec, s: KimStructure):
+    """The LQ design problem (:class:`~servosynth.synthesis.delayed_output_lq.DelayedOutputProblem`)
+    of the spec's plant at the structure ``s``, and why its spectral-radius bound has its value."""
+    from servosynth.synthesis.delayed_output_lq import DelayedOutputProblem
+
     m = spec.method
     plant = spec.plant.build()
-    n = plant.n_states
-    Q = as_matrix(m.Q, "method.Q", (n + m.integrators, n + m.integrators))
-    if m.max_spectral_radius is not None:
-        rmax, why = m.max_spectral_radius, "method.max_spectral_radius from the spec"
-    else:
-        rmax, why = default_max_spectral_radius(spec.sample_time, spec.requirements.settling_time)
-    return DelayedOutputProblem(plant, structure(spec), Q, m.R, m.initial_condition, rmax), why
+    rmax, why = spectral_radius_bound(spec, s)
+    return DelayedOutputProblem(plant, s.sampled, weight(spec, plant, s), m.R, m.initial_condition, rmax), why
 
 
-def control_law(spec) -> str:
-    """The law the gains belong to, written out for the spec's structure and units."""
-    s = structure(spec)
+def sampled_loop(plant, s: KimStructure) -> AugmentedLoop:
+    """``plant`` sampled at ``s.T`` with its integrators and delay line (eqs (6)-(7))."""
+    Phi, Gamma = plant.discretize(s.T)
+    return augment(Phi, Gamma, plant.C, s.sampled)
+
+
+def control_law(spec, s: KimStructure) -> str:
+    """The law the gains belong to, written out for the structure and the spec's units."""
     names = s.gain_names
     d = s.n_delays
     y_terms = [f"{names[0]} y(k)"] + [f"{names[i]} y(k-{i * s.h})" for i in range(1, d + 1)]
-    xi = [f"{names[d + 1 + j]} xi{j + 1}(k)" for j in range(s.n_integrators)]
-    m = s.n_integrators
+    xi = [f"{names[d + 1 + j]} xi{j + 1}(k)" for j in range(s.integrators)]
+    m = s.integrators
     upd = [f"xi{j + 1}(k+1) = xi{j + 1}(k) + T xi{j + 2}(k)" for j in range(m - 1)]
     upd.append(f"xi{m}(k+1) = xi{m}(k) + T (y(k) - r(k))")
     u_unit, y_unit = spec.plant.io_units()
@@ -57,21 +85,22 @@ def control_law(spec) -> str:
     )
 
 
-def controller_from(spec, gains: dict[str, float]) -> DelayedOutputController:
+def controller(design) -> DelayedOutputController:
+    """The sampled-data controller of a design (or gains) and its structure."""
     try:
-        return DelayedOutputController.from_dict(structure(spec), gains)
+        return DelayedOutputController.from_dict(design.structure.sampled, design.gains)
     except KeyError as exc:
         raise InputError("gains", f"{exc.args[0]} for the spec's controller structure") from None
 
 
-def linear_requirements(spec, prob: DelayedOutputProblem, K) -> tuple[dict, dict]:
+def linear_requirements(spec, loop: AugmentedLoop, K) -> tuple[dict, LinearStep]:
     """Step requirements evaluated on the linear sampled closed loop (at the sample instants)."""
     from servosynth.verification.checks import step_metrics
 
-    T = spec.sample_time
+    T = loop.structure.T
     horizon = max(30.0, 6.0 * (spec.requirements.settling_time or 5.0))
     n = int(math.ceil(horizon / T))
-    y = prob.loop.step_response(K, n)
+    y = loop.step_response(K, n)
     sm = step_metrics(np.arange(n) * T, y, 1.0)
     metrics = {"overshoot": float(sm.overshoot), "settling_time": float(sm.settling_time)}
     r = spec.requirements
@@ -80,21 +109,23 @@ def linear_requirements(spec, prob: DelayedOutputProblem, K) -> tuple[dict, dict
         for name in ("settling_time", "overshoot")
         if getattr(r, name) is not None
     }
-    return req, metrics
+    return req, LinearStep(**metrics)
 
 
-def evaluate_gains(spec, gains: dict[str, float]) -> dict:
-    """Cost, spectral radius and linear step metrics of given gains under this spec's problem."""
-    prob, _ = problem(spec)
-    c = controller_from(spec, gains)
-    req, metrics = linear_requirements(spec, prob, c.gains)
-    return {
-        "gains": c.gains_dict(),
-        "cost": prob.cost(c.gains),
-        "spectral_radius": prob.loop.spectral_radius(c.gains),
-        "linear_step": metrics,
-        "requirements": {k: r.to_json() for k, r in req.items()},
-    }
+def paper_evaluation(spec, prob, gains: dict[str, float]) -> PaperEvaluation:
+    """Cost, spectral radius and linear step figures of the paper's gains under the design problem."""
+    try:
+        c = DelayedOutputController.from_dict(prob.structure, gains)
+    except KeyError as exc:
+        raise InputError("paper.gains", f"{exc.args[0]} for the spec's controller structure") from None
+    req, metrics = linear_requirements(spec, prob.loop, c.gains)
+    return PaperEvaluation(
+        gains=c.gains_dict(),
+        cost=prob.cost(c.gains),
+        spectral_radius=prob.loop.spectral_radius(c.gains),
+        linear_step=metrics,
+        requirements=req,
+    )
 
 
 def simulate_loop(spec, controller, reference, *, plant=None, **kw):
@@ -150,13 +181,13 @@ def plant_set(spec):
         raise InputError("method.plant_set", str(exc)) from None
 
 
-def robust_problem(spec):
-    """The requirement-constrained problem of a spec over its plant set."""
+def robust_problem(spec, s: KimStructure):
+    """The requirement-constrained problem of a spec over its plant set at the structure ``s``."""
     from servosynth.synthesis.robust import Requirements as DesignRequirements
     from servosynth.synthesis.robust import RobustDelayedOutputProblem
 
     m, r = spec.method, spec.requirements
-    prob, why = problem(spec)
+    prob, why = problem(spec, s)
     on = m.requirements_as_constraints
     req = DesignRequirements(
         overshoot=r.overshoot if on else None,
@@ -175,16 +206,6 @@ def robust_problem(spec):
     except ValueError as exc:
         raise InputError("method", str(exc)) from None
     return rp, why
-
-
-def structure_json(s: DelayedOutputStructure) -> dict:
-    return {
-        "T": s.T,
-        "h": s.h,
-        "n_delays": s.n_delays,
-        "integrators": s.n_integrators,
-        "delays_samples": list(s.delays),
-    }
 
 
 @dataclass(frozen=True)

@@ -6,11 +6,14 @@ import math
 
 import numpy as np
 
-from servosynth.methods.delayed_output_lq.problems import controller_from, problem, simulate_loop
+from servosynth.methods.delayed_output_lq.design import KimDesign
+from servosynth.methods.delayed_output_lq.problems import controller, sampled_loop, simulate_loop
 from servosynth.synthesis.delayed_output import DelayedOutputController
 
 
-def report_sections(method, spec, design, ctx) -> list:
+def report_sections(method, spec, design: KimDesign, ctx) -> list:
+    """Plant, design result, plant set and Pareto front, requirement checklist, linear against
+    nonlinear responses, describing function and limit cycles (with Table 1 when the spec gives it)."""
     import matplotlib.pyplot as plt
 
     from servosynth.blocks import Figure, Section, bode, fig_png, requirements_table, ss_tf, table
@@ -20,13 +23,12 @@ def report_sections(method, spec, design, ctx) -> list:
 
     plant = spec.plant.build()
     u_unit, y_unit = spec.plant.io_units()
-    prob, why = problem(spec)
-    r = design.to_json()
-    c = controller_from(spec, design.gains)
+    d, T = design, design.structure.T
+    c = controller(design)
     out = []
 
     poles = np.linalg.eigvals(plant.A)
-    w = np.geomspace(1e-1, 0.999 * np.pi / spec.sample_time * 10, 400)
+    w = np.geomspace(1e-1, 0.999 * np.pi / T * 10, 400)
     friction = ", ".join(f"{f.name} {f.level:.4g} N·m" for f in plant.friction) or "none"
     out.append(
         Section(
@@ -49,17 +51,17 @@ def report_sections(method, spec, design, ctx) -> list:
     )
 
     paper_gains = (spec.paper.gains if spec.paper is not None else None) or {}
-    pe = r.get("paper", {})
-    s = r.get("solver", {})
+    pe = d.paper
+    s = d.solver
     header = ("quantity", "servosynth") + (("paper's gains under the same cost",) if paper_gains else ())
-    rows = [(k, v, paper_gains.get(k)) for k, v in r["gains"].items()]
+    rows = [(k, v, paper_gains.get(k)) for k, v in d.gains.items()]
     rows += [
         (
             "cost J = sum z'Wz (Kim eq 8)" if paper_gains else "cost J = sum z'Wz",
-            r.get("cost"),
-            pe.get("cost"),
+            d.cost,
+            pe.cost if pe else None,
         ),
-        ("spectral radius", r.get("spectral_radius"), pe.get("spectral_radius")),
+        ("spectral radius", d.spectral_radius, pe.spectral_radius if pe else None),
     ]
     if not paper_gains:
         rows = [row[:2] for row in rows]
@@ -82,31 +84,30 @@ def report_sections(method, spec, design, ctx) -> list:
                     ),
                     [
                         (
-                            s.get("name", "—"),
-                            r.get("status"),
-                            s.get("iterations"),
-                            s.get("lagrangian_gradient_norm"),
-                            f"{s.get('n_converged', '—')}/{s.get('n_starts', '—')}",
-                            s.get("wall_time_s"),
-                            r.get("max_spectral_radius"),
-                            r.get("constraint_active"),
-                            r.get("initial_condition"),
+                            s.name,
+                            d.status,
+                            s.iterations,
+                            s.lagrangian_gradient_norm,
+                            f"{s.n_converged}/{s.n_starts}",
+                            s.wall_time_s,
+                            d.max_spectral_radius,
+                            d.constraint_active,
+                            d.initial_condition,
                         )
                     ],
                 ),
-                f"Outcome: {r['outcome']}" + (f" ({r['failure']})" if r.get("failure") else "") + ".",
-                f"Spectral-radius bound: {r.get('max_spectral_radius_reason', why)}.",
-                f"Control law: {r['control_law']}",
+                f"Outcome: {d.outcome.value}" + (f" ({d.failure})" if d.failure else "") + ".",
+                f"Spectral-radius bound: {d.max_spectral_radius_reason}.",
+                f"Control law: {d.control_law}",
             ),
         )
     )
 
-    members = r.get("plant_set") or []
-    if len(members) > 1 or r.get("pareto"):
-        out.append(_plant_set_section(r, y_unit))
+    if len(d.plant_set or []) > 1 or d.pareto:
+        out.append(_plant_set_section(d, y_unit))
 
     v = spec.verification
-    ver = method.verify(spec, design.gains).to_json()
+    ver = method.verify(spec, design).to_json()
     ctx["verify"] = ver
     out.append(
         Section(
@@ -114,7 +115,7 @@ def report_sections(method, spec, design, ctx) -> list:
             (
                 requirements_table(
                     [
-                        ("linear sampled loop (synth)", r.get("requirements")),
+                        ("linear sampled loop (synth)", d.requirements),
                         ("nonlinear sampled-data loop (verify)", ver.get("requirements")),
                     ]
                 ),
@@ -122,14 +123,12 @@ def report_sections(method, spec, design, ctx) -> list:
         )
     )
 
-    n = int(math.ceil(v.t_final / spec.sample_time))
-    y_lin = prob.loop.step_response(c.gains, n + 1) * v.step
-    t_lin = np.arange(n + 1) * spec.sample_time
+    n = int(math.ceil(v.t_final / T))
+    y_lin = sampled_loop(plant, d.structure).step_response(c.gains, n + 1) * v.step
+    t_lin = np.arange(n + 1) * T
     loop = v.loop_options()
-    nl = simulate_loop(spec, c, Step(v.step), output_dt=spec.sample_time / 4)
-    nf = simulate_loop(
-        spec, c, Step(v.step), loop=loop.replace(friction=False), output_dt=spec.sample_time / 4
-    )
+    nl = simulate_loop(spec, c, Step(v.step), output_dt=T / 4)
+    nf = simulate_loop(spec, c, Step(v.step), loop=loop.replace(friction=False), output_dt=T / 4)
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     a1.step(t_lin, y_lin, where="post", label="linear sampled loop (at kT)", lw=1)
     a1.plot(nf.t, nf.y, label="continuous plant, ZOH, no friction", lw=1)
@@ -163,13 +162,7 @@ def report_sections(method, spec, design, ctx) -> list:
                             e.get("step"),
                         ),
                         ("nonlinear ramp", None, None, None, e.get("ramp")),
-                        (
-                            "linear step",
-                            r.get("linear_step", {}).get("overshoot"),
-                            r.get("linear_step", {}).get("settling_time"),
-                            None,
-                            None,
-                        ),
+                        ("linear step", d.linear_step.overshoot, d.linear_step.settling_time, None, None),
                     ],
                 ),
                 f"Simulator: {ver.get('simulation', {}).get('solver', '—')}, "
@@ -224,7 +217,7 @@ def report_sections(method, spec, design, ctx) -> list:
         table1 = spec.paper.table1 if spec.paper is not None else {}
         t1rows = []
         for name, entry in table1.items():
-            cl = DelayedOutputController.from_dict(prob.structure, entry.gains)
+            cl = DelayedOutputController.from_dict(d.structure.sampled, entry.gains)
             pr = predict_limit_cycles(plant, cl, cut=spec.paper.friction_element).stable
             p = max(pr, key=lambda q: q.M1) if pr else None
             lc = simulated_limit_cycle(plant, cl, step_amplitude=v.step)
@@ -264,53 +257,53 @@ def report_sections(method, spec, design, ctx) -> list:
     return out
 
 
-def _plant_set_section(r: dict, y_unit: str):
+def _plant_set_section(d: KimDesign, y_unit: str):
     import matplotlib.pyplot as plt
 
     from servosynth.blocks import Figure, Section, fig_png, table
 
-    members = r.get("plant_set") or []
-    names = list(dict.fromkeys(k for p in members for k in p["requirements"]))
+    members = d.plant_set or []
+    names = list(dict.fromkeys(k for p in members for k in p.requirements))
     rows = []
     for p in members:
-        lc = (p.get("predicted_limit_cycle") or {}).get("M1")
-        q = p["requirements"]
+        lc = p.predicted_limit_cycle.M1 if p.predicted_limit_cycle else None
+        q = p.requirements
         rows.append(
             (
-                p["label"],
-                p["cost"],
-                p["spectral_radius"],
+                p.label,
+                p.cost,
+                p.spectral_radius,
                 lc,
                 *[
-                    ("pass" if q[k]["pass"] else "FAIL") + f" ({q[k]['value']:.4g})" if k in q else "—"
+                    ("pass" if q[k].passed else "FAIL") + f" ({q[k].value:.4g})" if k in q else "—"
                     for k in names
                 ],
             )
         )
     blocks = [
-        f"Objective: the {r.get('objective')} cost over {len(members)} plants; "
-        f"worst plant {r.get('worst_plant')}. "
-        f"Verdict: {r.get('verdict')}.",
+        f"Objective: the {d.objective} cost over {len(members)} plants; "
+        f"worst plant {d.worst_plant}. "
+        f"Verdict: {d.verdict}.",
         table(
             ("plant", "cost J", "spectral radius", f"predicted M1 ({y_unit})", *names),
             rows,
             "every plant of the set at the design's gains (linear sampled loop, describing function)",
         ),
     ]
-    if r.get("binding"):
+    if d.binding:
         blocks.append(
             table(
                 ("binding requirement", "plant", "multiplier", "where"),
-                [(b["requirement"], b["plant"], b["multiplier"], b["where"]) for b in r["binding"]],
+                [(b.requirement, b.plant, b.multiplier, b.where) for b in d.binding],
             )
         )
-    front = r.get("pareto") or []
-    if r.get("pareto_note"):
-        blocks.append(f"Pareto front: {r['pareto_note']}.")
+    front = d.pareto or []
+    if d.pareto_note:
+        blocks.append(f"Pareto front: {d.pareto_note}.")
     if front:
-        ok = [p for p in front if p["success"]]
+        ok = [p for p in front if p.success]
         fig, ax = plt.subplots(figsize=(6, 4))
-        ax.plot([p["worst_M1"] for p in ok], [p["objective_value"] for p in ok], "o-")
+        ax.plot([p.worst_M1 for p in ok], [p.objective_value for p in ok], "o-")
         ax.set_xlabel(f"worst predicted limit-cycle amplitude M1 ({y_unit})")
         ax.set_ylabel("cost J")
         ax.set_yscale("log")
@@ -323,11 +316,11 @@ def _plant_set_section(r: dict, y_unit: str):
                 ("M1 bound", "cost", "worst M1", "status", "gains"),
                 [
                     (
-                        p["M1_bound"],
-                        p["objective_value"],
-                        p["worst_M1"],
-                        p["status"],
-                        ", ".join(f"{k} {v:.4g}" for k, v in p["gains"].items()),
+                        p.M1_bound,
+                        p.objective_value,
+                        p.worst_M1,
+                        p.status,
+                        ", ".join(f"{k} {v:.4g}" for k, v in p.gains.items()),
                     )
                     for p in front
                 ],
@@ -336,13 +329,14 @@ def _plant_set_section(r: dict, y_unit: str):
     return Section("Plant set and Pareto front", tuple(blocks))
 
 
-def paper_rows(spec, design, ctx) -> list:
+def paper_rows(spec, design: KimDesign, ctx) -> list:
+    """Eq (5)'s printed ZOH, Table 1's describing-function columns and eq (11)'s gains against ours."""
     from servosynth.blocks import PaperRow, relative_row
 
     rows = []
     z = spec.paper.eq5
     if z is not None:
-        Phi, Gamma = spec.plant.build().discretize(spec.sample_time)
+        Phi, Gamma = spec.plant.build().discretize(design.structure.T)
         keep = [j for j in range(Phi.shape[1]) if j + 1 not in z.misprinted_columns]
         dPhi = float(np.max(np.abs(np.asarray(z.Phi)[:, keep] - Phi[:, keep])))
         dGam = float(np.max(np.abs(np.asarray(z.Gamma) - Gamma[:, 0])))

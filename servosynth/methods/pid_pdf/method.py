@@ -8,8 +8,9 @@ import numpy as np
 
 from servosynth.errors import DesignFailure, InputError
 from servosynth.methods.base import Method
+from servosynth.methods.pid_pdf.design import NikolicDesign, NikolicStructure
 from servosynth.methods.pid_pdf.spec import PidPdfPaper, PidPdfSpec
-from servosynth.results import DesignResult, Outcome, Requirement, VerificationResult
+from servosynth.results import Outcome, Requirement, VerificationResult
 from servosynth.synthesis.pid_pdf import (
     design_joint,
     pdf_K_I_schedule,
@@ -183,35 +184,33 @@ def _pdf_char(j, pdf: dict, J: float, K_theta: float = 1.0):
     return [J, j.B_ef + j.b + g * pdf["K_D2"], g * pdf["K_D1"], g * K_theta * pdf["K_I"]]
 
 
-def _summary(result: dict) -> str:
+def _summary(design: NikolicDesign) -> str:
     lines = [
         "method: pid_pdf (Nikolić & Milivojević)",
         "  joint   motor    J_ef min..max kg·m²     "
         "PID K_P    K_I     K_D  ω_n rad/s |  PDF K_I    K_D1    K_D2  (K_I bound)",
     ]
-    for j in result["joints"]:
-        p, f = j["pid"], j["pdf"]
+    for j in design.joints:
+        p, f = j.pid, j.pdf
         lines.append(
-            f"  {j['name']:<7} {j['motor']:<7} {j['J_ef'][0]:.4e}..{j['J_ef'][1]:.4e} "
-            f"{p['K_P']:8.3f} {p['K_I']:7.3f} {p['K_D']:7.3f} {p['omega_n']:7.4f} | "
-            f"{f['K_I']:8.1f} {f['K_D1']:7.2f} {f['K_D2']:7.3f}  ({j['pdf_K_I_limit']})"
+            f"  {j.name:<7} {j.motor:<7} {j.J_ef[0]:.4e}..{j.J_ef[1]:.4e} "
+            f"{p.K_P:8.3f} {p.K_I:7.3f} {p.K_D:7.3f} {p.omega_n:7.4f} | "
+            f"{f.K_I:8.1f} {f.K_D1:7.2f} {f.K_D2:7.3f}  ({j.pdf_K_I_limit})"
         )
-        if j["pdf_K_I_nlp"]:
-            n = j["pdf_K_I_nlp"]
-            lines.append(
-                f"          NLP cross-check K_I = {n['K_I']:.1f} ({n['status']}, {n['active']} active)"
-            )
-        s = j["K_I_schedule"]
+        if j.pdf_K_I_nlp:
+            n = j.pdf_K_I_nlp
+            lines.append(f"          NLP cross-check K_I = {n.K_I:.1f} ({n.status}, {n.active} active)")
+        s = j.K_I_schedule
         lines.append(
             "          K_I schedule: "
-            + ", ".join(f"{a:g} rad→{k:.0f}" for a, k in zip(s["steps_rad"], s["K_I"], strict=True))
+            + ", ".join(f"{a:g} rad→{k:.0f}" for a, k in zip(s.steps_rad, s.K_I, strict=True))
         )
-    lines.append("  timings: " + ", ".join(f"{k} {v:.2f}" for k, v in result["timings_s"].items()))
+    lines.append("  timings: " + ", ".join(f"{k} {v:.2f}" for k, v in design.timings_s.items()))
     return "\n".join(lines)
 
 
-def gain_arrays(gains_json, names):
-    g = gains_json["gains"] if "gains" in gains_json else gains_json
+def gain_arrays(g, names):
+    """PID (K_P, K_I, K_D) and PDF (K_I, K_D1, K_D2) gains of the joints ``names``, one array each."""
     try:
         pid = [np.array([g[f"{n}.pid.{k}"] for n in names]) for k in ("K_P", "K_I", "K_D")]
         pdf = [np.array([g[f"{n}.pdf.{k}"] for n in names]) for k in ("K_I", "K_D1", "K_D2")]
@@ -220,13 +219,13 @@ def gain_arrays(gains_json, names):
     return pid, pdf
 
 
-def _verify(spec, gains_json: dict) -> dict:
+def _verify(spec, gains: dict) -> tuple[dict, dict]:
     """Coupled-robot steps (forward: J_ef1 max at the target; reverse: J_ef1 min), PID vs PDF, sinusoid."""
     from servosynth.verification.nikolic import check_claims
 
     m = spec.method
     robot = spec.plant.build()
-    pid, pdf = gain_arrays(gains_json, robot.joint_names)
+    pid, pdf = gain_arrays(gains, robot.joint_names)
     q0 = np.asarray(spec.plant.start_pose, float)
     res = check_claims(
         robot, pid, pdf, q0, q0 + m.step, m.t_final, m.K_theta, m.gravity_feedforward, m.overshoot_tol
@@ -235,7 +234,7 @@ def _verify(spec, gains_json: dict) -> dict:
         from servosynth.verification.nikolic import gripper_tracking
 
         rg = spec.plant.build(gripper=True)
-        pid4, pdf4 = gain_arrays(gains_json, rg.joint_names)
+        pid4, pdf4 = gain_arrays(gains, rg.joint_names)
         res["gripper_sinusoid"] = gripper_tracking(
             rg,
             pdf4,
@@ -251,7 +250,7 @@ def _verify(spec, gains_json: dict) -> dict:
 
         with_g = m.gripper and m.coupled_K_I_with_gripper
         rs = spec.plant.build(gripper=with_g)
-        pid_s, pdf_s = gain_arrays(gains_json, rs.joint_names)
+        pid_s, pdf_s = gain_arrays(gains, rs.joint_names)
         qs = np.zeros(rs.n_joints)
         qs[:3] = q0
         servos = pdf_servos(rs, *pdf_s, qs, m.K_theta, m.gravity_feedforward)
@@ -288,10 +287,13 @@ CONTROL_LAW = (
 
 
 class PidPdf(Method):
+    """Nikolić and Milivojević's per-joint PID and PDF laws; the structure is the joints they are for."""
+
     kind = "pid_pdf"
     title = "PID by pole placement versus pseudo-derivative feedback (Nikolić, Milivojević)"
     Spec = PidPdfSpec
     Paper = PidPdfPaper
+    Design = NikolicDesign
     plants = ("nikolic_rzryry",)
     requirements = frozenset({"overshoot"})
     slow_sweep = True
@@ -315,51 +317,51 @@ class PidPdf(Method):
                         f"(method.gripper is {str(m.gripper).lower()})"
                     )
 
-    def gain_names(self, spec) -> tuple[str, ...]:
-        names = list(spec.plant.build(gripper=spec.method.gripper).joint_names)
-        kinds = (("pid", ("K_P", "K_I", "K_D", "omega_n")), ("pdf", ("K_I", "K_D1", "K_D2")))
-        return tuple(f"{n}.{c}.{k}" for n in names for c, ks in kinds for k in ks)
+    def structure(self, spec) -> NikolicStructure:
+        return NikolicStructure(joints=list(spec.plant.build(gripper=spec.method.gripper).joint_names))
 
-    def synth(self, spec) -> DesignResult:
+    def synth(self, spec) -> NikolicDesign:
         t0 = time.perf_counter()
         r = _synth(spec)
         failed = [k for k, q in r["requirements"].items() if not q.passed]
-        return DesignResult(
-            method=self.kind,
+        return NikolicDesign(
+            structure=self.structure(spec),
             gains=r["gains"],
-            status=r["status"],
-            outcome=Outcome.REQUIREMENT_FAILED if failed else Outcome.OK,
-            success=True,
             cost=None,
             spectral_radius=r["spectral_radius"],
             spectral_radius_meaning=r["spectral_radius_meaning"],
+            status=r["status"],
+            outcome=Outcome.REQUIREMENT_FAILED if failed else Outcome.OK,
+            success=True,
             requirements=r["requirements"],
             control_law=CONTROL_LAW,
             timings_s={**r["timings_s"], "total": time.perf_counter() - t0},
             failure=("requirement failed: " + ", ".join(failed)) if failed else None,
-            extra={"joints": r["joints"], "notes": r["notes"]},
+            joints=r["joints"],
+            notes=r["notes"],
         )
 
-    def summary(self, design: DesignResult) -> str:
-        return _summary(design.to_json())
+    def summary(self, design: NikolicDesign) -> str:
+        return _summary(design)
 
-    def verify(self, spec, gains) -> VerificationResult:
+    def verify(self, spec, design) -> VerificationResult:
         t0 = time.perf_counter()
-        res, req = _verify(spec, gains)
+        law = self.gains_of(spec, design)
+        res, req = _verify(spec, law.gains)
         timings = {**res.pop("timings_s", {}), "total": time.perf_counter() - t0}
-        return VerificationResult(self.kind, dict(gains), req, timings, res)
+        return VerificationResult(self.kind, dict(law.gains), req, timings, res)
 
     def verify_summary(self, result: VerificationResult) -> str:
         from servosynth.verification.nikolic import claims_table
 
         return claims_table({**result.extra, "timings_s": result.timings_s})
 
-    def evaluate_point(self, spec, gains, options) -> dict:
+    def evaluate_point(self, spec, design, options) -> dict:
         from servosynth.verification.nikolic import pdf_servos, simulate_step
 
         md = spec.method
         robot = spec.plant.build()
-        _, pdf = gain_arrays(gains, robot.joint_names)
+        _, pdf = gain_arrays(self.gains_of(spec, design).gains, robot.joint_names)
         q0 = np.asarray(spec.plant.start_pose, float)
         q1 = q0 + md.step
         servos = pdf_servos(robot, *pdf, q0, md.K_theta, md.gravity_feedforward)

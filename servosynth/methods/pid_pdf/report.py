@@ -4,38 +4,40 @@ from __future__ import annotations
 
 import numpy as np
 
+from servosynth.methods.pid_pdf.design import NikolicDesign
 from servosynth.methods.pid_pdf.method import gain_arrays, joint_models
 
 
-def report_sections(method, spec, design, ctx) -> list:
+def report_sections(method, spec, design: NikolicDesign, ctx) -> list:
+    """Joint models, the design per joint against the paper, K_I schedules, PID against PDF on the
+    linear single joints and the coupled robot, the requirement checklist."""
     import matplotlib.pyplot as plt
 
     from servosynth.blocks import Figure, Section, bode, fig_png, requirements_table, table, timings_table
 
-    result = design.to_json()
-    joints = result.get("joints", [])
+    joints = design.joints
     models = {j.name: j for j in joint_models(spec)}
     w = np.geomspace(1e-2, 1e3, 400)
     rows, systems = [], []
     for jr in joints:
-        jm = models.get(jr["name"])
+        jm = models.get(jr.name)
         if jm is None:
             continue
-        J = jr["J_ef"][1]
-        den = [J, jr["B_ef"] + jr["b"], 0.0]
+        J = jr.J_ef[1]
+        den = [J, jr.B_ef + jr.b, 0.0]
         rows.append(
             (
-                jr["name"],
-                jr["motor"],
-                jr["J_ef"][0],
+                jr.name,
+                jr.motor,
+                jr.J_ef[0],
                 J,
-                jr["B_ef"],
-                jr["b"],
+                jr.B_ef,
+                jr.b,
                 ", ".join(f"{p:.4g}" for p in np.roots(den)),
             )
         )
         systems.append(
-            (f"{jr['name']} at J_ef max", lambda s, jm=jm, den=den: complex(jm.gain / np.polyval(den, s)))
+            (f"{jr.name} at J_ef max", lambda s, jm=jm, den=den: complex(jm.gain / np.polyval(den, s)))
         )
     out = [
         Section(
@@ -66,17 +68,17 @@ def report_sections(method, spec, design, ctx) -> list:
     grows = []
     for i, jr in enumerate(joints):
         for kind in ("pid", "pdf"):
-            for k, v in jr.get(kind, {}).items():
+            for k, v in getattr(jr, kind).model_dump().items():
                 lst = None
                 if gp is not None:
                     lst = gp.omega_n if k == "omega_n" else getattr(getattr(gp, kind), k, None)
-                grows.append((jr["name"], kind.upper(), k, v, lst[i] if lst and i < len(lst) else None))
+                grows.append((jr.name, kind.upper(), k, v, lst[i] if lst and i < len(lst) else None))
     nlp = [
         (
-            jr["name"],
-            (jr.get("pdf_K_I_nlp") or {}).get("K_I"),
-            (jr.get("pdf_K_I_nlp") or {}).get("status"),
-            jr.get("pdf_K_I_limit"),
+            jr.name,
+            jr.pdf_K_I_nlp.K_I if jr.pdf_K_I_nlp else None,
+            jr.pdf_K_I_nlp.status if jr.pdf_K_I_nlp else None,
+            jr.pdf_K_I_limit,
         )
         for jr in joints
     ]
@@ -86,22 +88,22 @@ def report_sections(method, spec, design, ctx) -> list:
             list(
                 zip(
                     *(
-                        jr["K_I_schedule"][k]
+                        getattr(jr.K_I_schedule, k)
                         for k in ("steps_rad", "K_I", "fixed_K_I_overshoot", "scheduled_overshoot")
                     ),
                     strict=True,
                 )
             ),
-            f"{jr['name']}: K_I schedule over the step size",
+            f"{jr.name}: K_I schedule over the step size",
         )
         for jr in joints
-        if jr.get("K_I_schedule")
+        if jr.K_I_schedule
     ]
     out.append(
         Section(
             "Design result",
             (
-                f"Status: {result.get('status')} (outcome {result['outcome']}).",
+                f"Status: {design.status} (outcome {design.outcome.value}).",
                 table(("joint", "controller", "gain", "servosynth", "paper"), grows),
                 table(
                     ("joint", "K_I by NLP", "NLP status", "K_I limited by"),
@@ -109,23 +111,23 @@ def report_sections(method, spec, design, ctx) -> list:
                     "PDF K_I cross-check (CasADi NLP)",
                 ),
                 *schedules,
-                *[f"Note: {n}" for n in result.get("notes", [])],
-                f"Control law: {result['control_law']}",
-                timings_table(result.get("timings_s", {})),
+                *[f"Note: {n}" for n in design.notes],
+                f"Control law: {design.control_law}",
+                timings_table(design.timings_s),
             ),
         )
     )
     lin_rows = [
         (
-            jr["name"],
+            jr.name,
             tag,
-            d["pid"]["overshoot"],
-            d["pdf"]["overshoot"],
-            d["pid"]["settling_time_s"],
-            d["pdf"]["settling_time_s"],
+            d["pid"].overshoot,
+            d["pdf"].overshoot,
+            d["pid"].settling_time_s,
+            d["pdf"].settling_time_s,
         )
         for jr in joints
-        for tag, d in jr.get("single_joint_linear", {}).items()
+        for tag, d in jr.single_joint_linear.items()
     ]
     blocks = [
         table(
@@ -177,43 +179,42 @@ def report_sections(method, spec, design, ctx) -> list:
     else:
         blocks.append("Quick report: the coupled-robot simulations were skipped (`--quick`).")
     out.append(Section("PID versus PDF: linear and nonlinear responses", tuple(blocks)))
-    out.append(
-        Section("Requirement checklist", (requirements_table([("design", result.get("requirements"))]),))
-    )
+    out.append(Section("Requirement checklist", (requirements_table([("design", design.requirements)]),)))
     return out
 
 
-def paper_rows(spec, design, ctx) -> list:
+def paper_rows(spec, design: NikolicDesign, ctx) -> list:
+    """Section 3's PID gains and ω_n, Table 2's PDF gains against ours, per joint."""
     from servosynth.blocks import PaperRow, relative_row
 
     p = spec.paper
     tol = p.tolerances
     rows = []
-    for i, jr in enumerate(design.to_json().get("joints", [])):
-        n = jr["name"]
+    for i, jr in enumerate(design.joints):
+        n = jr.name
         for k in ("K_P", "K_I", "K_D"):
             lst = getattr(p.pid, k)
             if lst and i < len(lst):
                 note = (
                     "paper's ω_n3 is inconsistent with its joint-3 gains (papers' README)" if i == 2 else ""
                 )
-                rows.append(relative_row(f"{n} PID {k}", lst[i], jr["pid"][k], tol.pid, note))
+                rows.append(relative_row(f"{n} PID {k}", lst[i], getattr(jr.pid, k), tol.pid, note))
         if p.omega_n and i < len(p.omega_n):
-            rows.append(relative_row(f"{n} PID ω_n", p.omega_n[i], jr["pid"]["omega_n"], tol.pid))
+            rows.append(relative_row(f"{n} PID ω_n", p.omega_n[i], jr.pid.omega_n, tol.pid))
         for k in ("K_D1", "K_D2"):
             lst = getattr(p.pdf, k)
             if lst and i < len(lst):
-                rows.append(relative_row(f"{n} PDF {k}", lst[i], jr["pdf"][k], tol.pdf_K_D))
+                rows.append(relative_row(f"{n} PDF {k}", lst[i], getattr(jr.pdf, k), tol.pdf_K_D))
         lst = p.pdf.K_I
         if lst and i < len(lst):
             if i + 1 in tol.pdf_K_I_joints:
-                rows.append(relative_row(f"{n} PDF K_I", lst[i], jr["pdf"]["K_I"], tol.pdf_K_I_joints_1_4))
+                rows.append(relative_row(f"{n} PDF K_I", lst[i], jr.pdf.K_I, tol.pdf_K_I_joints_1_4))
             else:
                 rows.append(
                     PaperRow(
                         f"{n} PDF K_I",
                         lst[i],
-                        jr["pdf"]["K_I"],
+                        jr.pdf.K_I,
                         "—",
                         "info",
                         "not reproduced with our models; see examples/nikolic_rzryry.md",

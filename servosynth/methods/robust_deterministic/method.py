@@ -7,11 +7,19 @@ import time
 import numpy as np
 
 from servosynth.methods.base import Method
+from servosynth.methods.robust_deterministic.design import (
+    Condition,
+    KangDesign,
+    KangStructure,
+    MuStar,
+    RhoBound,
+)
 from servosynth.methods.robust_deterministic.spec import RobustDeterministicPaper, RobustDeterministicSpec
 from servosynth.plants.kang_scara import MU_PAPER
-from servosynth.results import DesignResult, Outcome, Requirement, VerificationResult, failed_requirements
+from servosynth.results import Outcome, Requirement, VerificationResult, failed_requirements
 from servosynth.spec_base import as_matrix, check_psd
-from servosynth.synthesis.robust_deterministic import ControlLaw, design, frozen_forms, khalil_mu_bound
+from servosynth.synthesis.robust_deterministic import ControlLaw, frozen_forms, khalil_mu_bound
+from servosynth.synthesis.robust_deterministic import design as riccati_design
 
 
 def _task(spec):
@@ -41,9 +49,6 @@ def _fmt_iv(iv):
     return f"({iv[0]:.4g}, {'∞' if iv[1] is None else f'{iv[1]:.4g}'})"
 
 
-GAIN_NAMES = ("gamma1", "epsilon", "rho", *(f"Kbar_{i}{j}" for i in (1, 2) for j in (1, 2, 3, 4)))
-
-
 def _law(gains: dict) -> ControlLaw:
     K = np.array([[gains[f"Kbar_{i}{j}"] for j in range(1, 5)] for i in range(1, 3)])
     return ControlLaw(K, gains["gamma1"], gains["epsilon"], gains["rho"])
@@ -55,7 +60,8 @@ def _design_with(spec, gains):
 
     m = spec.method
     robot = spec.plant.build()
-    d = design(robot, as_matrix(m.Q, "method.Q", (4, 4)), m.gamma0, m.gamma1, m.epsilon, m.rho, lmi=False)
+    Q = as_matrix(m.Q, "method.Q", (4, 4))
+    d = riccati_design(robot, Q, m.gamma0, m.gamma1, m.epsilon, m.rho, lmi=False)
     law = _law(gains)
     return robot, replace(d, Kbar=law.Kbar, gamma1=law.gamma1, epsilon=law.epsilon, rho=law.rho)
 
@@ -71,10 +77,14 @@ SAMPLED_LOOP = "sampled loop stable (law linearised at z=0)"
 
 
 class RobustDeterministic(Method):
+    """Kang's robust deterministic law; its structure is continuous, or digital at the spec's
+    ``sample_time`` with ``method.computational_delay``."""
+
     kind = "robust_deterministic"
     title = "robust deterministic control with parasitic dynamics (Kang, Horowitz, Leitmann)"
     Spec = RobustDeterministicSpec
     Paper = RobustDeterministicPaper
+    Design = KangDesign
     plants = ("kang_scara",)
     requirements = frozenset()
     slow_sweep = True
@@ -109,18 +119,22 @@ class RobustDeterministic(Method):
                             f"({d.sample_time:g} s), got {d.computational_delay:g} s"
                         )
 
-    def gain_names(self, spec) -> tuple[str, ...]:
-        return GAIN_NAMES
+    def structure(self, spec) -> KangStructure:
+        T = spec.sample_time
+        return KangStructure(sample_time=T, computational_delay=spec.method.computational_delay if T else 0.0)
 
-    def synth(self, spec) -> DesignResult:
+    def synth(self, spec) -> KangDesign:
         from servosynth.verification.kang import digital_study, linear_mu_star_grid, mu_star_simulation
 
         t_all = time.perf_counter()
         m = spec.method
+        s = self.structure(spec)
         robot = spec.plant.build()
         task = _task(spec)
         Q = as_matrix(m.Q, "method.Q", (4, 4))
-        d = design(robot, Q, m.gamma0, m.gamma1, m.epsilon, m.rho, velocity_bound=task.peak_velocity())
+        d = riccati_design(
+            robot, Q, m.gamma0, m.gamma1, m.epsilon, m.rho, velocity_bound=task.peak_velocity()
+        )
         timings = dict(d.timings)
         th, pl = _grids(spec)
         lin = linear_mu_star_grid(robot, d, d.gamma1, th, pl)
@@ -136,8 +150,8 @@ class RobustDeterministic(Method):
             sim = mu_star_simulation(robot, d, task, ms.lo, ms.hi, ms.steps)
             timings["mu_star_simulation_s"] = sim.wall_time_s
         digital = None
-        if spec.sample_time is not None:
-            digital = digital_study(robot, d, spec.sample_time, m.computational_delay, th, pl)
+        if s.sample_time is not None:
+            digital = digital_study(robot, d, s.sample_time, s.computational_delay, th, pl)
             timings["digital_s"] = digital.pop("wall_time_s")
         assumptions = {
             k: {"holds": v.holds, "margin": v.margin, "detail": v.detail} for k, v in d.assumptions.items()
@@ -146,21 +160,21 @@ class RobustDeterministic(Method):
         bad = [k for k in assumptions if not assumptions[k]["holds"]]
         requirements = {}
         if digital is not None:
-            rad = digital["linearised_delay" if m.computational_delay > 0 else "linearised_no_delay"]
+            rad = digital["linearised_delay" if s.computational_delay > 0 else "linearised_no_delay"]
             rad_name = "sampled linear loop (law linearised at z=0), worst frozen configuration"
             # the theory is continuous-time: its guarantees say nothing about the sampled, delayed loop
             conditions[SAMPLED_LOOP] = {
                 "holds": bool(rad < 1.0),
                 "margin": float(1.0 - rad),
-                "detail": f"spectral radius {rad:.4f} at T = {spec.sample_time:g} s with a "
-                f"{m.computational_delay:g} s delay, worst frozen configuration",
+                "detail": f"spectral radius {rad:.4f} at T = {s.sample_time:g} s with a "
+                f"{s.computational_delay:g} s delay, worst frozen configuration",
             }
             # a loop unstable about z = 0 never settles: the design fails at this T, whatever the theory
             requirements["stable"] = Requirement(
                 float(rad), 1.0, bool(rad < 1.0), "spectral radius of the " + rad_name
             )
         else:
-            rad = float(max(np.max(np.linalg.eigvals(_cl(s, d)).real) for s in forms))
+            rad = float(max(np.max(np.linalg.eigvals(_cl(f, d)).real) for f in forms))
             rad_name = "max real part of the continuous linear loop eigenvalues (law linearised at z=0), 1/s"
         gains = {"gamma1": d.gamma1, "epsilon": d.epsilon, "rho": d.rho}
         for i in range(d.Kbar.shape[0]):
@@ -176,97 +190,94 @@ class RobustDeterministic(Method):
             failure = f"stable: the sampled loop (law linearised at z=0) is unstable: {c['detail']}"
             outcome = Outcome.REQUIREMENT_FAILED
         timings["total"] = time.perf_counter() - t_all
-        return DesignResult(
-            method=self.kind,
+        return KangDesign(
+            structure=s,
             gains=gains,
-            status="design complete" if not bad else "assumption failed: " + ", ".join(bad),
-            outcome=outcome,
-            success=True,
             cost=None,
             spectral_radius=rad,
             spectral_radius_meaning=rad_name,
+            status="design complete" if not bad else "assumption failed: " + ", ".join(bad),
+            outcome=outcome,
+            success=True,
             requirements=requirements,
             control_law=CONTROL_LAW,
             timings_s=timings,
             failure=failure,
-            extra={
-                "riccati_K": d.K.tolist(),
-                "riccati_residual": d.riccati_residual,
-                "beta": d.inertia.beta,
-                "B_o": d.inertia.B_o,
-                "inertia_eigenvalue_range": [d.inertia.lambda_min, d.inertia.lambda_max],
-                "Gamma_1": _interval(d.Gamma_1),
-                "Gamma_2": [_interval(i) for i in d.Gamma_2],
-                "Gamma_star": [_interval(i) for i in d.Gamma_star],
-                "rho_bound": {"lyapunov": d.rho_bound_lyapunov, "lmi": d.rho_bound_lmi},
-                "rho_lmi_solver": d.rho_lmi_info,
-                "mu": robot.parasitics.mu,
-                "mu_star": {
-                    "bound": mb,
-                    "linear": lin["min"],
-                    "linear_at": lin["at"],
-                    "linear_with_rho_linearised": linr["min"],
-                    "simulation": None
-                    if sim is None
-                    else [sim.stable_at * MU_PAPER, sim.unstable_at * MU_PAPER],
-                },
-                "mu_star_in_units_of_mu": {
-                    "bound": mb / MU_PAPER,
-                    "linear": lin["min"] / MU_PAPER,
-                    "linear_with_rho_linearised": linr["min"] / MU_PAPER,
-                    "simulation": None if sim is None else [sim.stable_at, sim.unstable_at],
-                },
-                "mu_bound_constants": binfo,
-                "mu_star_simulation_runs": [] if sim is None else [list(r) for r in sim.runs],
-                "assumptions": assumptions,
-                "conditions": conditions,
-                "alphas": {k: (float(v) if not isinstance(v, str) else v) for k, v in d.alphas.items()},
-                "digital": digital,
-                "parasitics": robot.parasitics.note,
-            },
+            riccati_K=d.K.tolist(),
+            riccati_residual=d.riccati_residual,
+            beta=d.inertia.beta,
+            B_o=d.inertia.B_o,
+            inertia_eigenvalue_range=[d.inertia.lambda_min, d.inertia.lambda_max],
+            Gamma_1=_interval(d.Gamma_1),
+            Gamma_2=[_interval(i) for i in d.Gamma_2],
+            Gamma_star=[_interval(i) for i in d.Gamma_star],
+            rho_bound=RhoBound(lyapunov=d.rho_bound_lyapunov, lmi=d.rho_bound_lmi),
+            rho_lmi_solver=d.rho_lmi_info,
+            mu=robot.parasitics.mu,
+            mu_star=MuStar(
+                bound=mb,
+                linear=lin["min"],
+                linear_at=lin["at"],
+                linear_with_rho_linearised=linr["min"],
+                simulation=None if sim is None else [sim.stable_at * MU_PAPER, sim.unstable_at * MU_PAPER],
+            ),
+            mu_star_in_units_of_mu=MuStar(
+                bound=mb / MU_PAPER,
+                linear=lin["min"] / MU_PAPER,
+                linear_with_rho_linearised=linr["min"] / MU_PAPER,
+                simulation=None if sim is None else [sim.stable_at, sim.unstable_at],
+            ),
+            mu_bound_constants=binfo,
+            mu_star_simulation_runs=[] if sim is None else [list(r) for r in sim.runs],
+            assumptions={k: Condition(**v) for k, v in assumptions.items()},
+            conditions={k: Condition(**v) for k, v in conditions.items()},
+            alphas={k: (float(v) if not isinstance(v, str) else v) for k, v in d.alphas.items()},
+            digital=digital,
+            parasitics=robot.parasitics.note,
         )
 
-    def summary(self, design: DesignResult) -> str:
-        r = design.to_json()
-        ms, mu = r["mu_star"], r["mu_star_in_units_of_mu"]
+    def summary(self, design: KangDesign) -> str:
+        d = design
+        ms, mu = d.mu_star, d.mu_star_in_units_of_mu
         lines = [
             f"method: {self.kind} (Kang, Horowitz, Leitmann)",
-            f"  B_o = {r['B_o']:.5g} 1/(kg·m²)   β = {r['beta']:.5f}   μ = {r['mu']:.4g} s",
-            f"  Γ1 = {_fmt_iv(r['Gamma_1'])}   Γ2 = "
-            + " ∪ ".join(_fmt_iv(i) for i in r["Gamma_2"])
+            f"  B_o = {d.B_o:.5g} 1/(kg·m²)   β = {d.beta:.5f}   μ = {d.mu:.4g} s",
+            f"  Γ1 = {_fmt_iv(d.Gamma_1)}   Γ2 = "
+            + " ∪ ".join(_fmt_iv(i) for i in d.Gamma_2)
             + "   Γ* = "
-            + (" ∪ ".join(_fmt_iv(i) for i in r["Gamma_star"]) or "∅"),
-            f"  ρ bound (3.12): Lyapunov P {r['rho_bound']['lyapunov']:.4g}, "
-            f"LMI P {r['rho_bound']['lmi']:.4g}"
-            f"   (ρ = {r['gains']['rho']:g}: "
-            f"{'ok' if r['conditions']['(3.12) rho bound']['holds'] else 'exceeds'})",
-            f"  μ*: theory bound {ms['bound']:.3g} s ({mu['bound']:.3g} μ); "
-            f"linear (ρ=0) {ms['linear']:.3g} s "
-            f"({mu['linear']:.3g} μ); linearised ρ {mu['linear_with_rho_linearised']:.3g} μ",
+            + (" ∪ ".join(_fmt_iv(i) for i in d.Gamma_star) or "∅"),
+            f"  ρ bound (3.12): Lyapunov P {d.rho_bound.lyapunov:.4g}, "
+            f"LMI P {d.rho_bound.lmi:.4g}"
+            f"   (ρ = {d.gains['rho']:g}: "
+            f"{'ok' if d.conditions['(3.12) rho bound'].holds else 'exceeds'})",
+            f"  μ*: theory bound {ms.bound:.3g} s ({mu.bound:.3g} μ); "
+            f"linear (ρ=0) {ms.linear:.3g} s "
+            f"({mu.linear:.3g} μ); linearised ρ {mu.linear_with_rho_linearised:.3g} μ",
         ]
-        if ms["simulation"] is not None:
+        if ms.simulation is not None:
             lines.append(
-                f"  μ* by simulation: stable at {mu['simulation'][0]:.3g} μ, "
-                f"unstable at {mu['simulation'][1]:.3g} μ"
+                f"  μ* by simulation: stable at {mu.simulation[0]:.3g} μ, "
+                f"unstable at {mu.simulation[1]:.3g} μ"
             )
-        if r.get("digital"):
+        if d.digital:
             lines.append(
                 "  digital spectral radius (worst configuration): "
-                + ", ".join(f"{k} {v:.4f}" for k, v in r["digital"].items())
+                + ", ".join(f"{k} {v:.4f}" for k, v in d.digital.items())
             )
         lines.append("  assumptions:")
-        for k, v in r["assumptions"].items():
-            lines.append(f"    {'ok  ' if v['holds'] else 'FAIL'} {k}   margin {v['margin']:.4g}")
+        for k, v in d.assumptions.items():
+            lines.append(f"    {'ok  ' if v.holds else 'FAIL'} {k}   margin {v.margin:.4g}")
         # a condition fails the design only as a requirement (the sampled loop's stability); (3.12) is
         # sufficient for the theory's guarantee, not necessary, so unmet it is a caveat, not a failure
         lines.append("  conditions:")
-        for k, v in r["conditions"].items():
-            mark = "ok  " if v["holds"] else ("FAIL" if k == SAMPLED_LOOP else "unmet (sufficient only)")
-            lines.append(f"    {mark} {k}   margin {v['margin']:.4g}")
-        lines.append("  timings: " + ", ".join(f"{k} {v:.2f}" for k, v in r["timings_s"].items()))
+        for k, v in d.conditions.items():
+            mark = "ok  " if v.holds else ("FAIL" if k == SAMPLED_LOOP else "unmet (sufficient only)")
+            lines.append(f"    {mark} {k}   margin {v.margin:.4g}")
+        lines.append("  timings: " + ", ".join(f"{k} {v:.2f}" for k, v in d.timings_s.items()))
         return "\n".join(lines)
 
-    def _run(self, spec, robot, d, task, payload, mu_scale=1.0):
+    @staticmethod
+    def _run(s: KangStructure, robot, d, task, payload, mu_scale=1.0):
         from servosynth.verification.kang import simulate_task
 
         return simulate_task(
@@ -275,21 +286,22 @@ class RobustDeterministic(Method):
             task,
             scale=mu_scale,
             payload=payload,
-            sample_time=spec.sample_time,
-            computational_delay=spec.method.computational_delay if spec.sample_time else 0.0,
+            sample_time=s.sample_time,
+            computational_delay=s.computational_delay,
         )
 
-    def verify(self, spec, gains) -> VerificationResult:
-        """Pick-and-place with and without the payload, continuous or digital (spec.sample_time)."""
+    def verify(self, spec, design) -> VerificationResult:
+        """Pick-and-place with and without the payload, continuous or digital (the structure's T)."""
         from servosynth.verification.kang import instability
 
         t_all = time.perf_counter()
-        robot, d = _design_with(spec, gains)
+        law = self.gains_of(spec, design)
+        robot, d = _design_with(spec, law.gains)
         task = _task(spec)
         runs = {}
         for name, mass in (("no_payload", 0.0), ("payload", spec.plant.payload_range[1])):
             t0 = time.perf_counter()
-            sol = self._run(spec, robot, d, task, mass)
+            sol = self._run(law.structure, robot, d, task, mass)
             bad, why = instability(sol, task)
             runs[name] = {
                 "stable": not bad,
@@ -305,7 +317,7 @@ class RobustDeterministic(Method):
         }
         return VerificationResult(
             method=self.kind,
-            gains=dict(gains),
+            gains=dict(law.gains),
             requirements=reqs,
             timings_s={
                 **{k: v["wall_time_s"] for k, v in runs.items()},
@@ -324,12 +336,15 @@ class RobustDeterministic(Method):
             )
         return "\n".join(lines)
 
-    def evaluate_point(self, spec, gains, options) -> dict:
+    def evaluate_point(self, spec, design, options) -> dict:
         from servosynth.verification.kang import instability
 
-        robot, d = _design_with(spec, gains)
+        law = self.gains_of(spec, design)
+        robot, d = _design_with(spec, law.gains)
         task = _task(spec)
-        sol = self._run(spec, robot, d, task, options.get("payload", 0.0), options.get("mu_scale", 1.0))
+        sol = self._run(
+            law.structure, robot, d, task, options.get("payload", 0.0), options.get("mu_scale", 1.0)
+        )
         bad, _ = instability(sol, task)
         nan = float("nan")
         if sol.diverged:

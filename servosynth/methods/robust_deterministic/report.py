@@ -4,22 +4,24 @@ from __future__ import annotations
 
 import numpy as np
 
+from servosynth.methods.robust_deterministic.design import KangDesign
 from servosynth.plants.kang_scara import MU_PAPER
 
 
-def _gamma_figure(r):
+def _gamma_figure(d: KangDesign):
     import matplotlib.pyplot as plt
 
     from servosynth.blocks import interval
 
     fig, ax = plt.subplots(figsize=(7, 2.6))
-    finite = [x for iv in [r["Gamma_1"], *r["Gamma_2"], *r["Gamma_star"]] for x in iv if x is not None]
-    top = 1.5 * max(finite + [r["gains"]["gamma1"], 1.0])
-    for y, (_name, ivs) in enumerate((("Γ1", [r["Gamma_1"]]), ("Γ2", r["Gamma_2"]), ("Γ*", r["Gamma_star"]))):
+    gamma1 = d.gains["gamma1"]
+    finite = [x for iv in [d.Gamma_1, *d.Gamma_2, *d.Gamma_star] for x in iv if x is not None]
+    top = 1.5 * max(finite + [gamma1, 1.0])
+    for y, (_name, ivs) in enumerate((("Γ1", [d.Gamma_1]), ("Γ2", d.Gamma_2), ("Γ*", d.Gamma_star))):
         for lo, hi in ivs:
             ax.plot([lo, top if hi is None else hi], [y, y], lw=6, solid_capstyle="butt")
             ax.annotate(interval((lo, hi)), (lo, y + 0.2), fontsize=8)
-    ax.axvline(r["gains"]["gamma1"], color="k", ls="--", lw=1, label=f"γ1 = {r['gains']['gamma1']:g}")
+    ax.axvline(gamma1, color="k", ls="--", lw=1, label=f"γ1 = {gamma1:g}")
     ax.set_yticks([0, 1, 2], ["Γ1", "Γ2", "Γ*"])
     ax.set_xlim(0, top)
     ax.set_ylim(-0.5, 2.7)
@@ -29,16 +31,16 @@ def _gamma_figure(r):
     return fig
 
 
-def _mu_figure(r, paper):
+def _mu_figure(d: KangDesign, paper):
     import matplotlib.pyplot as plt
 
-    mu = r["mu_star_in_units_of_mu"]
+    mu = d.mu_star_in_units_of_mu
     fig, ax = plt.subplots(figsize=(7, 3))
     names = ["theory bound", "linear (ρ = 0)", "linearised ρ"]
-    vals = [mu["bound"], mu["linear"], mu["linear_with_rho_linearised"]]
+    vals = [mu.bound, mu.linear, mu.linear_with_rho_linearised]
     ax.barh(names, vals, color="tab:blue")
-    if mu.get("simulation"):
-        lo, hi = mu["simulation"]
+    if mu.simulation:
+        lo, hi = mu.simulation
         ax.barh(["simulation"], [hi - lo], left=[lo], color="tab:orange")
     if paper is not None and paper.mu_star_stable_scale and paper.mu_star_unstable_scale:
         lo, hi = paper.mu_star_stable_scale, paper.mu_star_unstable_scale
@@ -50,7 +52,9 @@ def _mu_figure(r, paper):
     return fig
 
 
-def report_sections(method, spec, design, ctx) -> list:
+def report_sections(method, spec, design: KangDesign, ctx) -> list:
+    """Plant and parasitics, design result, Γ-sets and μ*, the digital loop and the pick-and-place runs,
+    the requirement checklist."""
     from servosynth.blocks import (
         Figure,
         Section,
@@ -62,7 +66,7 @@ def report_sections(method, spec, design, ctx) -> list:
         timings_table,
     )
 
-    r = design.to_json()
+    d = design
     robot = spec.plant.build()
     par = robot.parasitics
     w = np.geomspace(1e1, 1e6, 400)
@@ -78,7 +82,7 @@ def report_sections(method, spec, design, ctx) -> list:
             "Plant",
             (
                 f"Rigid two-link arm (M(θ), Coriolis, Coulomb {robot.params.coulomb1:g} and "
-                f"{robot.params.coulomb2:g} N·m) with parasitic blocks: {par.note}. μ = {r.get('mu'):.4g} s.",
+                f"{robot.params.coulomb2:g} N·m) with parasitic blocks: {par.note}. μ = {d.mu:.4g} s.",
                 table(
                     ("parasitic block", "joint", "order", "slowest |Re p| (1/s)", "fastest |p| (rad/s)"), rows
                 ),
@@ -88,43 +92,40 @@ def report_sections(method, spec, design, ctx) -> list:
                 ),
                 table(
                     ("inertia eigenvalue range (kg·m²)", "B_o (1/(kg·m²))", "β"),
-                    [(interval(r["inertia_eigenvalue_range"]), r["B_o"], r["beta"])],
+                    [(interval(d.inertia_eigenvalue_range), d.B_o, d.beta)],
                 ),
             ),
         )
     ]
-    lmi = r.get("rho_lmi_solver") or {}
-    sim = r["mu_star"]["simulation"]
+    lmi = d.rho_lmi_solver or {}
+    sim = d.mu_star.simulation
     out.append(
         Section(
             "Design result",
             (
-                f"Status: {r.get('status')} (outcome {r['outcome']}). Riccati residual "
-                f"{r.get('riccati_residual'):.3g}; LMI for the ρ bound: "
+                f"Status: {d.status} (outcome {d.outcome.value}). Riccati residual "
+                f"{d.riccati_residual:.3g}; LMI for the ρ bound: "
                 f"{lmi.get('status', '—') if isinstance(lmi, dict) else lmi}.",
                 table(
                     ("quantity", "value"),
                     [
-                        ("Γ1", interval(r["Gamma_1"])),
-                        ("Γ2", " ∪ ".join(interval(i) for i in r["Gamma_2"])),
-                        ("Γ*", " ∪ ".join(interval(i) for i in r["Gamma_star"]) or "∅"),
-                        ("ρ bound (Lyapunov P)", r["rho_bound"]["lyapunov"]),
-                        ("ρ bound (LMI P)", r["rho_bound"]["lmi"]),
-                        ("μ* theory bound (s)", r["mu_star"]["bound"]),
-                        ("μ* linear, ρ = 0 (s)", r["mu_star"]["linear"]),
+                        ("Γ1", interval(d.Gamma_1)),
+                        ("Γ2", " ∪ ".join(interval(i) for i in d.Gamma_2)),
+                        ("Γ*", " ∪ ".join(interval(i) for i in d.Gamma_star) or "∅"),
+                        ("ρ bound (Lyapunov P)", d.rho_bound.lyapunov),
+                        ("ρ bound (LMI P)", d.rho_bound.lmi),
+                        ("μ* theory bound (s)", d.mu_star.bound),
+                        ("μ* linear, ρ = 0 (s)", d.mu_star.linear),
                         ("μ* by simulation (s)", None if sim is None else interval(sim)),
                     ],
                 ),
-                table(("gain", "value"), list(r["gains"].items())),
+                table(("gain", "value"), list(d.gains.items())),
                 table(
                     ("assumption / condition", "holds", "margin", "detail"),
-                    [
-                        (k, v["holds"], v["margin"], v.get("detail", ""))
-                        for k, v in {**r.get("assumptions", {}), **r.get("conditions", {})}.items()
-                    ],
+                    [(k, v.holds, v.margin, v.detail) for k, v in {**d.assumptions, **d.conditions}.items()],
                 ),
-                f"Control law: {r['control_law']}",
-                timings_table(r.get("timings_s", {})),
+                f"Control law: {d.control_law}",
+                timings_table(d.timings_s),
             ),
         )
     )
@@ -132,23 +133,22 @@ def report_sections(method, spec, design, ctx) -> list:
         Section(
             "Γ-sets and μ*",
             (
-                Figure(fig_png(_gamma_figure(r)), "Γ1, Γ2 and Γ* with the chosen γ1"),
-                Figure(fig_png(_mu_figure(r, spec.paper)), "μ* three ways"),
+                Figure(fig_png(_gamma_figure(d)), "Γ1, Γ2 and Γ* with the chosen γ1"),
+                Figure(fig_png(_mu_figure(d, spec.paper)), "μ* three ways"),
             ),
         )
     )
     blocks = []
-    dg = r.get("digital")
-    if dg:
+    if d.digital:
         blocks.append(
             table(
                 ("sampled linear loop (worst frozen configuration)", "spectral radius"),
-                list(dg.items()),
-                f"ZOH at T = {spec.sample_time:g} s, "
-                f"computational delay {spec.method.computational_delay:g} s",
+                list(d.digital.items()),
+                f"ZOH at T = {d.structure.sample_time:g} s, "
+                f"computational delay {d.structure.computational_delay:g} s",
             )
         )
-    runs = r.get("mu_star_simulation_runs") or []
+    runs = d.mu_star_simulation_runs
     if runs:
         blocks.append(
             table(
@@ -158,7 +158,7 @@ def report_sections(method, spec, design, ctx) -> list:
             )
         )
     if not ctx["quick"]:
-        ver = method.verify(spec, design.gains)
+        ver = method.verify(spec, design)
         ctx["verify"] = ver
         blocks.append(
             table(
@@ -185,7 +185,7 @@ def report_sections(method, spec, design, ctx) -> list:
             (
                 requirements_table(
                     [
-                        ("design", r.get("requirements")),
+                        ("design", d.requirements),
                         ("pick-and-place simulation", ver.requirements if ver else None),
                     ]
                 ),
@@ -195,17 +195,18 @@ def report_sections(method, spec, design, ctx) -> list:
     return out
 
 
-def paper_rows(spec, design, ctx) -> list:
+def paper_rows(spec, design: KangDesign, ctx) -> list:
+    """μ, Γ*'s lower end, the μ* bracket by simulation and the stable payload range against the paper."""
     from servosynth.blocks import PaperRow, interval, relative_row
 
-    p, r = spec.paper, design.to_json()
+    p, d = spec.paper, design
     rows = []
     if p.mu is not None:
-        rows.append(relative_row("μ (s)", p.mu, r.get("mu"), 1e-6, "surrogate built to match the stated μ"))
+        rows.append(relative_row("μ (s)", p.mu, d.mu, 1e-6, "surrogate built to match the stated μ"))
     if p.Gamma_star_lower is not None:
-        lo = r["Gamma_star"][0][0] if r["Gamma_star"] else None
+        lo = d.Gamma_star[0][0] if d.Gamma_star else None
         rows.append(relative_row("Γ* lower end", p.Gamma_star_lower, lo, p.Gamma_star_tolerance))
-    sim = r["mu_star_in_units_of_mu"].get("simulation")
+    sim = d.mu_star_in_units_of_mu.simulation
     if p.mu_star_stable_scale is not None and p.mu_star_unstable_scale is not None:
         a, b = p.mu_star_stable_scale, p.mu_star_unstable_scale
         if sim is None:
