@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import re
-from typing import Annotated, Union
+from typing import Annotated, ClassVar, Union
 
 import numpy as np
 from pydantic import AliasChoices, BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
@@ -34,6 +34,14 @@ VectorOrMatrix = Annotated[
 class Requirements(StrictModel):
     """Design requirements. Any subset; each is checked where the method can evaluate it."""
 
+    bounds: ClassVar[dict[str, str]] = {
+        "max_sensitivity": "sensitivity_peak",
+        "min_gain_margin_db": "gain_margin_db",
+        "min_phase_margin_deg": "phase_margin_deg",
+    }
+    """The quantity a requirement bounds where the requirement is not named after it (a design's checks
+    at each plant are named by the quantity)."""
+
     settling_time: float | None = Field(None, gt=0, description="2 % settling time limit of a step, s")
     overshoot: float | None = Field(None, ge=0, description="step overshoot limit, fraction (0.2 = 20 %)")
     steady_state_error: float | None = Field(
@@ -52,6 +60,11 @@ class Requirements(StrictModel):
     min_phase_margin_deg: float | None = Field(
         None, gt=0, lt=90, description="phase margin at the plant input, degrees"
     )
+
+    @classmethod
+    def bounding(cls, quantity: str) -> str:
+        """The requirement that bounds ``quantity`` (the quantity's own name when none renames it)."""
+        return next((k for k, q in cls.bounds.items() if q == quantity), quantity)
 
 
 class VerificationSpec(StrictModel):

@@ -152,3 +152,48 @@ def test_a_gains_file_without_a_structure_takes_the_specs(tmp_path):
     g = load_design(path, spec)
     assert g.structure.sample_time == spec.sample_time
     assert g.structure.computational_delay == spec.method.computational_delay
+
+
+def test_plant_set_checks_are_reported_by_the_specs_requirement_names():
+    """A plant report names a check by its quantity (``sensitivity_peak``); the design's requirements
+    are the spec's names, each at its worst plant (the largest peak, the smallest margin)."""
+    from servosynth.methods.delayed_output_lq.problems import LabelledChecks, worst_requirements
+    from servosynth.spec_base import Requirements
+    from servosynth.synthesis.robust import RequirementCheck
+
+    reports = [
+        LabelledChecks(
+            label,
+            {
+                "spectral_radius": RequirementCheck(rho, 0.99, True),
+                "sensitivity_peak": RequirementCheck(ms, 1.6, ms <= 1.6),
+                "gain_margin_db": RequirementCheck(gm, 6.0, gm >= 6.0, "min"),
+            },
+        )
+        for label, rho, ms, gm in (("light", 0.9, 1.4, 9.0), ("heavy", 0.95, 1.7, 5.0))
+    ]
+    req = worst_requirements(reports)
+    assert list(req) == ["spectral_radius", "max_sensitivity", "min_gain_margin_db"]
+    assert set(req) - {"spectral_radius"} <= set(Requirements.model_fields)
+    assert (req["max_sensitivity"].value, req["max_sensitivity"].passed) == (1.7, False)
+    assert (req["min_gain_margin_db"].value, req["min_gain_margin_db"].passed) == (5.0, False)
+    assert "heavy" in req["min_gain_margin_db"].note and "lower limit" in req["min_gain_margin_db"].note
+
+
+def test_the_plant_set_is_built_from_the_spec_section():
+    """Variants of a linear plant (the nominal first, default labels) and a parameter's scale of a
+    bundled one, as PlantSet's constructors make them."""
+    import numpy as np
+
+    from servosynth.methods.delayed_output_lq.problems import plant_set
+    from tests.support import example_data
+
+    data = example_data("dc_motor_servo")
+    data["method"]["plant_set"] = {"variants": [{"label": "J +30 %", "B": [0.0, 192.3]}, {"B": [0.0, 357.1]}]}
+    ps = plant_set(parse_spec(data))
+    assert ps.labels == ("nominal", "J +30 %", "variant 2") and ps.nominal == 0
+    assert [float(p.B[1, 0]) for p in ps.plants] == [250.0, 192.3, 357.1]
+    assert np.array_equal(ps.plants[1].A, ps.plants[0].A) and ps.plants[1].friction == ps.plants[0].friction
+    ps = plant_set(parse_spec(light_example("kim_robust")))
+    assert [p["J"] for p in ps.parameters] == pytest.approx([0.15, 0.225, 0.3])
+    assert ps.nominal == 2  # the spec's own J

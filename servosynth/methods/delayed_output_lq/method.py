@@ -514,7 +514,7 @@ class DelayedOutputLQ(Method):
                 )
                 checks = {k: RequirementCheck(q.value, q.limit, q.passed) for k, q in reqs.items()}
                 reports.append(LabelledChecks(label, checks))
-            requirements = worst_requirements(reports, {})
+            requirements = worst_requirements(reports)
         step, ramp = x["step"], x["ramp"]
         agreement = _prediction_agreement(predicted, lc, v.t_final, v.tail_fraction)
         return VerificationResult(

@@ -139,46 +139,79 @@ def simulate_loop(spec, controller, reference, *, plant=None, **kw):
     return simulate(plant, controller, reference, v.t_final, loop=loop, **kw)
 
 
-_DESIGN_REQUIREMENTS = (
+DESIGN_REQUIREMENTS = (
     "overshoot",
     "settling_time",
     "max_sensitivity",
     "min_gain_margin_db",
     "min_phase_margin_deg",
 )
-# robust plant reports name margin checks by the quantity; the spec names them by the requirement
-_SPEC_NAME = {
-    "sensitivity_peak": "max_sensitivity",
-    "gain_margin_db": "min_gain_margin_db",
-    "phase_margin_deg": "min_phase_margin_deg",
-}
+"""The spec's requirements the requirement-constrained design imposes (the synthesis layer's
+constraints of the same names)."""
 
 
 def designs_for_requirements(spec) -> bool:
     """Whether synth solves the requirement-constrained (robust) problem rather than the plain LQ one."""
     m, r = spec.method, spec.requirements
-    asked = m.requirements_as_constraints and any(getattr(r, k) is not None for k in _DESIGN_REQUIREMENTS)
+    asked = m.requirements_as_constraints and any(getattr(r, k) is not None for k in DESIGN_REQUIREMENTS)
     return bool(m.plant_set is not None or m.max_limit_cycle_amplitude is not None or m.pareto or asked)
 
 
 def plant_set(spec):
-    """The spec's :class:`~servosynth.synthesis.robust.PlantSet` (the nominal plant alone without one)."""
-    from servosynth.synthesis.robust import PlantSet, plant_set_from_dict
+    """The spec's :class:`~servosynth.synthesis.robust.PlantSet`, built from ``method.plant_set`` (the
+    nominal plant alone without one)."""
+    from servosynth.synthesis.robust import PlantSet
 
     plant = spec.plant.build()
-    if spec.method.plant_set is None:
+    section = spec.method.plant_set
+    if section is None:
         return PlantSet((plant,), ("nominal",), ({},), 0)
+    try:
+        if section.variants is not None:
+            return _variant_set(plant, section)
+        return _parameter_set(spec, section)
+    except ValueError as exc:
+        raise InputError("method.plant_set", str(exc)) from None
+
+
+def _variant_set(plant, section):
+    """Variants of A, B and/or C of the spec's plant; the plant itself first with ``include_nominal``."""
+    from servosynth.synthesis.robust import PlantSet
+
+    variants = [
+        {k: getattr(v, k) for k in ("A", "B", "C") if getattr(v, k) is not None} for v in section.variants
+    ]
+    labels = [v.label if v.label is not None else f"variant {i + 1}" for i, v in enumerate(section.variants)]
+    if section.include_nominal:
+        variants, labels = [{}, *variants], ["nominal", *labels]
+    return PlantSet.from_variants(plant, variants, labels=labels, nominal=0)
+
+
+def _parameter_set(spec, section):
+    """One plant per value of a physical parameter of the plant section (its nominal the member nearest
+    the spec's value)."""
+    from servosynth.synthesis.robust import PlantSet
+
+    name = section.parameter
     params = {p.name: p.value for p in spec.plant.parameters()}
+    if name not in params:
+        known = ", ".join(sorted(params)) or "none (a linear plant: use variants)"
+        raise ValueError(f"plant_set.parameter {name!r} is not a parameter of this plant (has: {known})")
+    nominal = float(params[name])
+    if section.values is not None:
+        values = [float(v) for v in section.values]
+    else:
+        lo, hi = (float(v) for v in (section.scale or section.range))
+        if section.scale is not None:
+            lo, hi = lo * nominal, hi * nominal
+        values = list(np.linspace(lo, hi, section.n))
+    if any(v <= 0 for v in values):
+        raise ValueError(f"plant_set: {name} values must be positive, got {values}")
 
     def build(**values):
         return spec.plant.with_parameters(**values).build()
 
-    try:
-        return plant_set_from_dict(
-            spec.method.plant_set.section(), base=plant, build=build, parameters=params
-        )
-    except ValueError as exc:
-        raise InputError("method.plant_set", str(exc)) from None
+    return PlantSet.from_values(build, name, values, nominal_value=nominal)
 
 
 def robust_problem(spec, s: KimStructure):
@@ -188,16 +221,12 @@ def robust_problem(spec, s: KimStructure):
 
     m, r = spec.method, spec.requirements
     prob, why = problem(spec, s)
-    on = m.requirements_as_constraints
+    imposed = {k: getattr(r, k) for k in DESIGN_REQUIREMENTS} if m.requirements_as_constraints else {}
     req = DesignRequirements(
-        overshoot=r.overshoot if on else None,
-        settling_time=r.settling_time if on else None,
+        **imposed,
         max_spectral_radius=prob.max_spectral_radius,
         max_limit_cycle_amplitude=m.max_limit_cycle_amplitude,
         limit_cycle_cut=m.limit_cycle_element,
-        max_sensitivity=r.max_sensitivity if on else None,
-        min_gain_margin_db=r.min_gain_margin_db if on else None,
-        min_phase_margin_deg=r.min_phase_margin_deg if on else None,
     )
     try:
         rp = RobustDelayedOutputProblem(
@@ -214,8 +243,11 @@ class LabelledChecks:
     requirements: dict
 
 
-def worst_requirements(reports, spec_names=_SPEC_NAME) -> dict:
-    """Each requirement at its worst plant of a plant set (passed only when it holds at every plant)."""
+def worst_requirements(reports) -> dict:
+    """Each requirement at its worst plant of a plant set (passed only when it holds at every plant),
+    named as the spec names it (:meth:`~servosynth.spec_base.Requirements.bounding`)."""
+    from servosynth.spec_base import Requirements
+
     out = {}
     names = dict.fromkeys(k for rep in reports for k in rep.requirements)
     for k in names:
@@ -223,7 +255,7 @@ def worst_requirements(reports, spec_names=_SPEC_NAME) -> dict:
         lower = checks[0][1].kind == "min"
         label, worst = (min if lower else max)(checks, key=lambda lc: lc[1].value)
         where = f"worst of {len(checks)} plants: {label}" if len(checks) > 1 else "linear sampled loop"
-        out[spec_names.get(k, k)] = Requirement(
+        out[Requirements.bounding(k)] = Requirement(
             float(worst.value),
             float(worst.limit),
             all(c.passed for _, c in checks),

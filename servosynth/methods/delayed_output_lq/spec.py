@@ -43,19 +43,6 @@ class PlantSetSpec(StrictModel):
                 raise ValueError("with parameter, give exactly one of scale, range, values")
         return self
 
-    def section(self) -> dict:
-        """The mapping :func:`servosynth.synthesis.robust.plant_set_from_dict` reads."""
-        if self.variants is not None:
-            vs = [{k: v for k, v in var.model_dump().items() if v is not None} for var in self.variants]
-            return {"variants": vs, "include_nominal": self.include_nominal}
-        out = {"parameter": self.parameter}
-        for k in ("scale", "range", "values"):
-            if getattr(self, k) is not None:
-                out[k] = list(getattr(self, k))
-        if self.values is None:
-            out["n"] = self.n
-        return out
-
 
 class DelayedOutputLQSpec(StrictModel):
     """Delayed-output feedback with discrete error integrators, gains minimising eq (8)."""
