@@ -218,7 +218,7 @@ def _candidates_figure(diagnosis):
     return fig
 
 
-def build_report(diagnosis, *, spec_path, data_path, updated_spec, updated_text):
+def diagnosis_report(diagnosis, *, spec_path, data_path, updated_spec, updated_text):
     """The diagnosis as a :class:`servosynth.report.Report` (sections of text, tables and figures)."""
     import matplotlib
 
@@ -379,7 +379,9 @@ def cmd_diagnose(args) -> int:
     if args.report:
         from servosynth.report import write_report
 
-        rep = build_report(d, spec_path=args.spec, data_path=args.data, updated_spec=upd, updated_text=text)
+        rep = diagnosis_report(
+            d, spec_path=args.spec, data_path=args.data, updated_spec=upd, updated_text=text
+        )
         write_report(rep, args.report)
     print(summary(result))
     return 0

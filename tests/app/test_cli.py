@@ -166,3 +166,30 @@ def test_verify_takes_synth_json_and_hand_written_gains(synth_json):
     assert run("verify", spec, "--gains", hand).returncode == res.returncode
     hand.write_text(json.dumps({"gains": {"K1": 1.0}}))
     assert_one_line_error(run("verify", spec, "--gains", hand), "gains", "K2")
+
+
+def test_the_registry_check_and_schema_import_no_casadi():
+    """CasADi is imported where a solve happens: not with the methods, nor by ``check`` or ``schema``.
+
+    The bundled examples without a plant set: checking one builds a PlantSet, whose module
+    (synthesis/robust.py) imports CasADi with the plant-set problem it also defines.
+    """
+    import textwrap
+
+    from tests.support import BUNDLED_EXAMPLES, LINEAR_EXAMPLES
+
+    code = textwrap.dedent(
+        f"""
+        import contextlib, io, sys
+        import servosynth.methods
+        assert "casadi" not in sys.modules, "import servosynth.methods imports casadi"
+        from servosynth.cli import main
+        with contextlib.redirect_stdout(io.StringIO()):
+            assert main(["schema"]) == 0
+            for name in {BUNDLED_EXAMPLES + LINEAR_EXAMPLES!r}:
+                assert main(["check", f"examples/{{name}}.yaml"]) == 0, name
+        assert "casadi" not in sys.modules, "check or schema imports casadi"
+        """
+    )
+    res = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
