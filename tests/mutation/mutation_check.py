@@ -146,7 +146,7 @@ KIM_VERDICTS = [V + "test_kim_synth_fails_on_overshoot_and_still_writes_the_desi
                 V + "test_kim_verify_our_gains_fails_too"]
 IO = ["tests/app/test_io.py"]
 APP = [
-    Mutant("verify_overshoot_on_the_ramp", "servosynth/methods/delayed_output_lq/method.py",
+    Mutant("verify_overshoot_on_the_ramp", "servosynth/methods/delayed_output_lq/verify.py",
            '"metrics": checks.step_metrics(step.t, step.y, v.step),',
            '"metrics": checks.step_metrics(ramp.t, ramp.y, v.step),', KIM_VERDICTS,
            "verify reads the step metrics off the ramp run"),
@@ -161,7 +161,7 @@ APP = [
            "failing = [k for k, r in result.requirements.items() if not r.passed]",
            "failing = [k for k, r in result.requirements.items() if r.passed]", KIM_VERDICTS,
            "verify's one-line failure names the requirements that hold"),
-    Mutant("verify_limit_cycle_amplitude_not_reported", "servosynth/methods/delayed_output_lq/method.py",
+    Mutant("verify_limit_cycle_amplitude_not_reported", "servosynth/methods/delayed_output_lq/verify.py",
            '"limit_cycle_amplitude": lc.amplitude if lc.present else 0.0,',
            '"limit_cycle_amplitude": 0.0,', [V + "test_kim_verify_checks_every_requirement_it_is_given"],
            "no limit-cycle amplitude in verify's measured values (a spec limit on it would always pass)"),
@@ -181,7 +181,7 @@ APP = [
     Mutant("sweep_seed_ignored", "servosynth/sweep.py", "args.samples, args.seed)", "args.samples, 0)",
            [S + "test_samples_are_reproducible_for_one_seed_and_differ_for_another"],
            "sweep --samples draws the same points whatever --seed says"),
-    Mutant("tune_overshoot_limit_doubled", "servosynth/methods/delayed_output_lq/method.py",
+    Mutant("tune_overshoot_limit_doubled", "servosynth/methods/delayed_output_lq/tune.py",
            "overshoot_max=r.overshoot if r.overshoot is not None else 0.2,",
            "overshoot_max=2 * r.overshoot if r.overshoot is not None else 0.2,",
            [C + "test_tune_limit_cycle_readjusts_eq11"],

@@ -8,7 +8,8 @@ section IV (``tune-limit-cycle``).
 
 :mod:`.spec` holds the spec and paper sections, :mod:`.design` the design ``synth`` returns
 (:class:`~.design.KimDesign`), :mod:`.problems` the design problems a spec poses, :mod:`.method` the
-:class:`DelayedOutputLQ` method and :mod:`.report` its report sections.
+:class:`DelayedOutputLQ` method, :mod:`.verify` the nonlinear loop's checks, :mod:`.tune` the
+``tune-limit-cycle`` readjustment and :mod:`.report` its report sections.
 """
 
 from servosynth.methods.delayed_output_lq.method import DelayedOutputLQ

@@ -19,7 +19,6 @@ from servosynth.methods.delayed_output_lq.design import (
 )
 from servosynth.methods.delayed_output_lq.problems import (
     SPECTRAL_RADIUS_MEANING,
-    LabelledChecks,
     control_law,
     controller,
     designs_for_requirements,
@@ -29,8 +28,6 @@ from servosynth.methods.delayed_output_lq.problems import (
     problem,
     robust_problem,
     sampled_loop,
-    simulate_loop,
-    spectral_radius_bound,
     structure,
     weight,
     worst_requirements,
@@ -44,27 +41,6 @@ from servosynth.synthesis.delayed_output import DelayedOutputController
 
 MAX_LOOP_ORDER = 60
 """Largest closed-loop order (plant + integrators + delay line) of a spec: the cost is an N²×N² solve."""
-
-
-def _prediction_agreement(predicted: list[dict], simulated, t_final: float, tail_fraction: float) -> str:
-    """What to make of a stable predicted cycle the simulated tail does not show (empty otherwise)."""
-    stable = [p for p in predicted if p["stable"]]
-    if not stable or simulated.present:
-        return ""
-    p = min(stable, key=lambda p: p["omega"])
-    period = 2 * np.pi / p["omega"]
-    tail_s = t_final * tail_fraction
-    if period > tail_s / 2:  # the tail must hold two periods for the detector to see one
-        return (
-            f"the stable cycle predicted at {p['element']} ({period:.3g} s period) cannot show in the "
-            f"{tail_s:.3g} s tail the simulation checks; raise verification.t_final to "
-            f"{2 * period / tail_fraction:.3g} s to test it"
-        )
-    return (
-        f"the stable cycle predicted at {p['element']} ({period:.3g} s period) does not appear in the "
-        "simulated tail: the describing function assumes a sinusoidal slip that never sticks, and the "
-        "simulated friction sticks"
-    )
 
 
 def _member(p) -> PlantMember:
@@ -433,277 +409,33 @@ class DelayedOutputLQ(Method):
         return "\n".join(lines)
 
     # -- verify -----------------------------------------------------------------------------------
-    def _loop_checks(self, spec, c, plant=None):
-        """Step and ramp runs of the nonlinear loop and what verify and sweeps read from them."""
-        from servosynth.verification import checks
-        from servosynth.verification.references import Ramp, Step
-
-        v = spec.verification
-        step = simulate_loop(spec, c, Step(v.step), plant=plant)
-        ramp = simulate_loop(spec, c, Ramp(v.ramp_slope), plant=plant)
-        return {
-            "step": step,
-            "ramp": ramp,
-            "metrics": checks.step_metrics(step.t, step.y, v.step),
-            "stability": checks.is_stable(step),
-            "limit_cycle": checks.detect_limit_cycle(step.t, step.y, tail_fraction=v.tail_fraction),
-            "sse_step": checks.steady_state_error(step, tail=v.tail_fraction),
-            "sse_ramp": checks.steady_state_error(ramp, tail=v.tail_fraction),
-            "effort": checks.peak_effort(step),
-        }
-
-    def _nonlinear_requirements(self, spec, c, x, rho) -> dict:
-        req = spec.requirements
-        sm, lc = x["metrics"], x["limit_cycle"]
-        out = {"stable": Requirement(rho, 1.0, bool(x["stability"].stable and rho < 1.0), "spectral radius")}
-        measured = {
-            "settling_time": sm.settling_time,
-            "overshoot": sm.overshoot,
-            "steady_state_error": max(abs(x["sse_step"].mean), abs(x["sse_ramp"].mean)),
-            "limit_cycle_amplitude": lc.amplitude if lc.present else 0.0,
-            "peak_effort": x["effort"].value,
-        }
-        for name, value in measured.items():
-            limit = getattr(req, name)
-            if limit is not None:
-                out[name] = Requirement.upper(value, limit)
-        return out
-
     def verify(self, spec, design) -> VerificationResult:
         """Step and ramp on the nonlinear sampled-data loop at every plant of the set (the worst reported);
         limit cycles predicted per friction element at the nominal plant."""
-        from servosynth.synthesis.describing_function import predict_limit_cycles
+        from servosynth.methods.delayed_output_lq.verify import verify_design
 
-        t0 = time.perf_counter()
-        v = spec.verification
-        law = self.gains_of(spec, design)
-        c = controller(law)
-        plants = plant_set(spec)
-        plant = plants.plants[plants.nominal]
-        with np.errstate(all="ignore"):  # an unstable loop overflows: reported below, not warned
-            x = self._loop_checks(spec, c, plant)
-        sm, lc = x["metrics"], x["limit_cycle"]
-        predicted = []
-        if plant.friction and v.friction:
-            for fe in plant.friction:
-                predicted += [p.as_dict() for p in predict_limit_cycles(plant, c, cut=fe.name)]
-        rho = sampled_loop(spec.plant.build(), law.structure).spectral_radius(c.gains)
-        requirements = self._nonlinear_requirements(spec, c, x, rho)
-        members = []
-        if len(plants) > 1:
-            from servosynth.synthesis.robust import RequirementCheck
-
-            reports = []
-            for label, par, p in zip(plants.labels, plants.parameters, plants.plants, strict=True):
-                with np.errstate(all="ignore"):
-                    xp = x if p is plant else self._loop_checks(spec, c, p)
-                rho = sampled_loop(p, law.structure).spectral_radius(c.gains)
-                reqs = self._nonlinear_requirements(spec, c, xp, rho)
-                lcp = xp["limit_cycle"]
-                members.append(
-                    {
-                        "label": label,
-                        "parameters": dict(par),
-                        "requirements": {k: q.to_json() for k, q in reqs.items()},
-                        "limit_cycle": {
-                            "present": bool(lcp.present),
-                            "amplitude": float(lcp.amplitude) if lcp.present else 0.0,
-                            "omega": float(lcp.omega) if lcp.present else None,
-                        },
-                    }
-                )
-                checks = {k: RequirementCheck(q.value, q.limit, q.passed) for k, q in reqs.items()}
-                reports.append(LabelledChecks(label, checks))
-            requirements = worst_requirements(reports)
-        step, ramp = x["step"], x["ramp"]
-        agreement = _prediction_agreement(predicted, lc, v.t_final, v.tail_fraction)
-        return VerificationResult(
-            method=self.kind,
-            gains=c.gains_dict(),
-            requirements=requirements,
-            timings_s={
-                "simulation": step.stats.wall_time_s + ramp.stats.wall_time_s,
-                "total": time.perf_counter() - t0,
-            },
-            extra={
-                **({"plant_set": members, "nominal_plant": plants.labels[plants.nominal]} if members else {}),
-                "units": dict(
-                    zip(("input", "output"), spec.plant.io_units(), strict=True),
-                    force=spec.plant.force_unit(),
-                ),
-                "limit_cycle": {
-                    "predicted": predicted,
-                    "simulated": {
-                        "present": bool(lc.present),
-                        "amplitude": float(lc.amplitude) if lc.present else 0.0,
-                        "omega": float(lc.omega) if lc.present else None,
-                    },
-                    "agreement": agreement,
-                },
-                "steady_state_error": {"step": float(x["sse_step"].mean), "ramp": float(x["sse_ramp"].mean)},
-                "step": {
-                    "amplitude": v.step,
-                    "overshoot": sm.overshoot,
-                    "settling_time": sm.settling_time,
-                    "peak_effort": x["effort"].value,
-                },
-                "simulation": {
-                    "solver": step.stats.solver,
-                    "t_final": v.t_final,
-                    "friction": v.friction,
-                    "n_friction_events": step.stats.n_friction_events,
-                    "diverged": bool(not np.all(np.isfinite(step.y)) or not np.all(np.isfinite(ramp.y))),
-                    "wall_time_s": step.stats.wall_time_s + ramp.stats.wall_time_s,
-                },
-            },
-        )
+        return verify_design(spec, self.gains_of(spec, design))
 
     def verify_summary(self, result: VerificationResult) -> str:
-        r = result.to_json()
-        lines = ["requirement            value        limit   verdict"]
-        for k, q in r["requirements"].items():
-            lines.append(
-                f"  {k:<20}{q['value']:>10.4g}{q['limit']:>12.4g}   {'pass' if q['pass'] else 'FAIL'}"
-            )
-        sim = r["limit_cycle"]["simulated"]
-        for p in r["limit_cycle"]["predicted"]:
-            amp = (
-                f"M {p['M_volts']:.3g} motor V"
-                if p["M_volts"] is not None and np.isfinite(p["M_volts"])
-                else (f"M {p['M']:.3g} {r.get('units', {}).get('force', 'N·m')}")
-            )
-            lines.append(
-                f"  predicted limit cycle ({p['element']} friction): omega {p['omega']:.3g} rad/s, {amp}, "
-                f"M1 {p['M1']:.3g} ({'stable' if p['stable'] else 'unstable'})"
-            )
-        if sim["present"]:
-            lines.append(
-                f"  simulated limit cycle: amplitude {sim['amplitude']:.3g} at {sim['omega']:.3g} rad/s"
-            )
-        elif r["simulation"].get("diverged"):
-            lines.append("  simulated loop: diverged (no limit cycle to detect)")
-        else:
-            lines.append("  simulated limit cycle: none (tail at rest)")
-        if r["limit_cycle"].get("agreement"):
-            lines.append(f"  note: {r['limit_cycle']['agreement']}")
-        e = r["steady_state_error"]
-        lines.append(f"  steady-state error: step {e['step']:.3g}, ramp {e['ramp']:.3g}")
-        lines.append("verdict: " + ("all requirements hold" if r["passed"] else "requirements fail"))
-        return "\n".join(lines)
+        from servosynth.methods.delayed_output_lq.verify import verification_summary
+
+        return verification_summary(result)
 
     def evaluate_point(self, spec, design, options) -> dict:
-        law = self.gains_of(spec, design)
-        c = controller(law)
-        rho = sampled_loop(spec.plant.build(), law.structure).spectral_radius(c.gains)
-        x = self._loop_checks(spec, c)
-        if not x["stability"].finite:
-            return {
-                "stable": False,
-                **dict.fromkeys(
-                    ("limit_cycle_amplitude", "steady_state_error", "overshoot", "peak_effort"), float("nan")
-                ),
-            }
-        lc = x["limit_cycle"]
-        return {
-            "stable": bool(x["stability"].stable and rho < 1.0),
-            "limit_cycle_amplitude": float(lc.amplitude) if lc.present else 0.0,
-            "steady_state_error": abs(float(x["sse_step"].mean)),
-            "overshoot": float(x["metrics"].overshoot),
-            "peak_effort": float(x["effort"].value),
-        }
+        from servosynth.methods.delayed_output_lq.verify import sweep_point
+
+        return sweep_point(spec, self.gains_of(spec, design))
 
     # -- tune-limit-cycle: section IV's readjustment, automated ---------------------------------------
     def tune_limit_cycle(self, spec, design) -> dict:
-        from servosynth.verification.tuning import readjust_gains
+        from servosynth.methods.delayed_output_lq.tune import tune_limit_cycle
 
-        law = self.gains_of(spec, design)
-        c = controller(law)
-        plant = spec.plant.build()
-        rmax, why = spectral_radius_bound(spec, law.structure)
-        if not plant.friction:
-            raise InputError("plant", "has no friction element, so there is no limit cycle to shrink")
-        r = spec.requirements
-        res = readjust_gains(
-            plant,
-            c,
-            max_spectral_radius=rmax,
-            overshoot_max=r.overshoot if r.overshoot is not None else 0.2,
-            settling_time_max=r.settling_time if r.settling_time is not None else 5.0,
-            step_amplitude=spec.verification.step,
-        )
-
-        def lc(x):
-            if x is None:
-                return None
-            return {"present": bool(x.present), "amplitude": float(x.amplitude) if x.present else 0.0}
-
-        def linear(m):
-            return {
-                "spectral_radius": m.spectral_radius,
-                "overshoot": m.overshoot,
-                "settling_time": m.settling_time,
-            }
-
-        worst = res.after.prediction or res.before.prediction
-        out = {
-            "method": self.kind,
-            "gains": res.gains,
-            "initial_gains": res.initial_gains,
-            "free": list(res.free),
-            "status": res.status,
-            "success": res.success,
-            "iterations": res.iterations,
-            "n_evaluations": res.n_evaluations,
-            "active_constraints": list(res.active_constraints),
-            "max_spectral_radius": res.max_spectral_radius,
-            "max_spectral_radius_reason": why,
-            "friction_element": worst.element if worst is not None else None,
-            "predicted_M1": {"before": res.predicted_before, "after": res.predicted_after},
-            "simulated": {"before": lc(res.simulated_before), "after": lc(res.simulated_after)},
-            "linear": {"before": linear(res.before), "after": linear(res.after)},
-            "control_law": control_law(spec, law.structure),
-            "timings_s": {"total": res.wall_time_s},
-            "wall_time_s": res.wall_time_s,
-        }
-        table1 = spec.paper.table1 if spec.paper is not None else {}
-        if "L3" in table1:
-            from servosynth.verification.tuning import evaluate_gains as tuning_eval
-            from servosynth.verification.tuning import simulated_limit_cycle
-
-            l3 = DelayedOutputController.from_dict(law.structure.sampled, table1["L3"].gains)
-            m3 = tuning_eval(plant, l3)
-            s3 = simulated_limit_cycle(plant, l3, step_amplitude=spec.verification.step)
-            out["paper_L3"] = {
-                "gains": l3.gains_dict(),
-                "predicted_M1": m3.M1,
-                "simulated": lc(s3),
-                **linear(m3),
-            }
-        return out
+        return tune_limit_cycle(spec, self.gains_of(spec, design))
 
     def tune_limit_cycle_summary(self, result: dict) -> str:
-        lines = [f"readjusted gains ({result['status']}, {result['iterations']} iterations):"]
-        l3 = result.get("paper_L3", {}).get("gains", {})
-        for k, v in result["gains"].items():
-            lines.append(
-                f"  {k:<4}{result['initial_gains'][k]:>10.4g} -> {v:<10.4g}"
-                + (f"  paper L3 {l3[k]:.4g}" if l3 else "")
-            )
-        p, s = result["predicted_M1"], result["simulated"]
-        where = f" ({result['friction_element']} friction)" if result["friction_element"] else ""
-        lines.append(f"  predicted M1{where}: {p['before']:.3g} -> {p['after']:.3g}")
-        if s["before"] is not None:
-            lines.append(
-                f"  simulated amplitude: {s['before']['amplitude']:.3g} -> {s['after']['amplitude']:.3g}"
-            )
-        if l3:
-            q = result["paper_L3"]
-            lines.append(
-                f"  paper L3: predicted M1 {q['predicted_M1']:.3g}, "
-                f"simulated {q['simulated']['amplitude']:.3g}"
-            )
-        lines.append("  active constraints: " + (", ".join(result["active_constraints"]) or "none"))
-        return "\n".join(lines)
+        from servosynth.methods.delayed_output_lq.tune import tune_summary
+
+        return tune_summary(result)
 
     # -- report -----------------------------------------------------------------------------------
     def report_sections(self, spec, design, ctx) -> list:
