@@ -72,11 +72,6 @@ class DesignConstraints:
         b = self._sensitivity_bounds()
         return min(b.values()) if b else None
 
-    def sensitivity_requirement(self) -> str | None:
-        """The name of the requirement whose ``Ms`` bound is the tightest (None: none asked)."""
-        b = self._sensitivity_bounds()
-        return min(b, key=b.get) if b else None
-
     def spectral_radius_bound(self, T: float) -> tuple[float, str]:
         if self.max_spectral_radius is not None:
             return float(self.max_spectral_radius), "given"

@@ -188,7 +188,7 @@ class PlantSetProblem:
                     blocks.append(_tag(blk, "predicted_limit_cycle_amplitude", lab))
             if r.sensitivity_bound() is not None:  # named by the requirement that sets the bound
                 blk = SensitivityBlock(m.loop, T, r.sensitivity_bound())
-                blocks.append(_tag(blk, r.sensitivity_requirement(), lab))
+                blocks.append(_tag(blk, "sensitivity_peak", lab))
         return blocks
 
     def _starts(self, n_starts, seed, initial_gains) -> list[np.ndarray]:

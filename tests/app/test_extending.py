@@ -2,7 +2,9 @@
 
 The toy plant is a first-order speed loop (a motor with a time constant and Coulomb friction), the toy
 method a sampled proportional-integral law whose gains place the closed-loop pole. Neither is known to
-the command line, the report or the sweep; they work because those only ask the objects.
+the command line, the report or the sweep; they work because those only ask the objects. The toy's own
+command (``toy-settle``) and ``synth`` flag (``--pole``) appear on the command line because it declares
+them.
 """
 
 from __future__ import annotations
@@ -10,7 +12,8 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
-from typing import Literal
+from pathlib import Path
+from typing import ClassVar, Literal
 
 import numpy as np
 import pytest
@@ -19,11 +22,12 @@ from pydantic import Field
 
 from servosynth import cli, methods, plant_specs, spec
 from servosynth.blocks import Section, table
-from servosynth.methods.base import Method
+from servosynth.design import Design, Structure
+from servosynth.methods.base import Command, Method, SynthOption
 from servosynth.plant_specs.base import PlantSpec
 from servosynth.plants import FrictionElement, LinearPlant
 from servosynth.plants.parameters import Parameter, Role
-from servosynth.results import DesignResult, Outcome, Requirement, VerificationResult
+from servosynth.results import Outcome, Requirement, VerificationResult
 from servosynth.spec_base import StrictModel
 
 
@@ -74,6 +78,22 @@ class _PI:
         return self.Kp * e + self.Ki * xi, xi + self.T * e
 
 
+class ToyStructure(Structure):
+    """The toy law's structure: its sample time T (s)."""
+
+    sources: ClassVar[dict[str, tuple[str, str]]] = {"T": ("sample_time", "s")}
+    T: float
+
+    @property
+    def gain_names(self):
+        return ("Kp", "Ki")
+
+
+class ToyDesign(Design):
+    method: Literal["toy_pi"] = "toy_pi"
+    structure: ToyStructure
+
+
 class ToyGainSpec(StrictModel):
     kind: Literal["toy_pi"]
     pole: float = Field(0.9, gt=0, lt=1, description="closed-loop pole of the sampled loop")
@@ -83,60 +103,64 @@ class ToyPI(Method):
     kind = "toy_pi"
     title = "a toy PI law by pole placement"
     Spec = ToyGainSpec
+    Design = ToyDesign
     plants = ("toy_speed_loop",)
     requirements = frozenset({"overshoot"})
+    commands = (Command("toy-settle", "the final value of the toy's step", "settle"),)
+    synth_options = (SynthOption("pole", "P", "place the closed-loop pole at P", "pole to place"),)
 
-    def gain_names(self, spec):
-        return ("Kp", "Ki")
+    def structure(self, spec):
+        return ToyStructure(T=spec.sample_time)
 
-    def controller(self, spec, gains):
-        return _PI(spec.sample_time, gains["Kp"], gains["Ki"])
+    def controller(self, spec, design):
+        law = self.gains_of(spec, design)
+        return _PI(law.structure.T, law.gains["Kp"], law.gains["Ki"])
 
     def synth(self, spec):
-        p = spec.plant
-        a = math.exp(-spec.sample_time / p.tau)
+        s, p = self.structure(spec), spec.plant
+        a = math.exp(-s.T / p.tau)
         b = p.gain * (1 - a)
         Kp = (a - spec.method.pole) / b  # deadbeat-free first-order placement, integral slow
-        return DesignResult(
-            self.kind,
-            {"Kp": Kp, "Ki": 0.2 * Kp / p.tau},
-            "placed",
-            Outcome.OK,
-            True,
-            None,
-            abs(a - b * Kp),
-            "pole of the proportional loop",
+        return ToyDesign(
+            structure=s,
+            gains={"Kp": Kp, "Ki": 0.2 * Kp / p.tau},
+            status="placed",
+            outcome=Outcome.OK,
+            success=True,
+            spectral_radius=abs(a - b * Kp),
+            spectral_radius_meaning="pole of the proportional loop",
             control_law="u = Kp e + Ki ∫e",
         )
 
     def summary(self, design):
         return f"toy PI: Kp {design.gains['Kp']:.4g}, Ki {design.gains['Ki']:.4g}"
 
-    def _run(self, spec, gains):
+    def _run(self, spec, design):
         from servosynth.verification.references import Step
         from servosynth.verification.simulate import simulate
 
         return simulate(
             spec.plant.build(),
-            self.controller(spec, gains),
+            self.controller(spec, design),
             Step(1.0),
             3.0,
             loop=spec.verification.loop_options(),
         )
 
-    def verify(self, spec, gains):
-        sol = self._run(spec, gains)
+    def verify(self, spec, design):
+        sol = self._run(spec, design)
         over = max(float(sol.y.max()) - 1.0, 0.0)
         req = {"stable": Requirement(None, None, bool(np.all(np.isfinite(sol.y))))}
         if spec.requirements.overshoot is not None:
             req["overshoot"] = Requirement.upper(over, spec.requirements.overshoot)
+        gains = self.gains_of(spec, design).gains
         return VerificationResult(self.kind, dict(gains), req, extra={"final": float(sol.y[-1])})
 
     def verify_summary(self, result):
         return f"toy verify: final {result.extra['final']:.4g}"
 
-    def evaluate_point(self, spec, gains, options):
-        sol = self._run(spec, gains)
+    def evaluate_point(self, spec, design, options):
+        sol = self._run(spec, design)
         return {
             "stable": True,
             "limit_cycle_amplitude": 0.0,
@@ -144,6 +168,12 @@ class ToyPI(Method):
             "overshoot": max(float(sol.y.max()) - 1.0, 0.0),
             "peak_effort": float(np.abs(sol.u).max()),
         }
+
+    def settle(self, spec, design):
+        return {"final": float(self._run(spec, design).y[-1])}
+
+    def settle_summary(self, result):
+        return f"toy settles at {result['final']:.4g}"
 
     def report_sections(self, spec, design, ctx):
         return [Section("Toy design", (table(("gain", "value"), list(design.gains.items())),))]
@@ -205,9 +235,19 @@ def test_a_toy_plant_and_method_run_every_command(toys, tmp_path, capsys):
         )
         == 0
     )
-    # a method without the action: one clear line, exit 2
+    # a method without the command: one clear line, exit 2
     assert cli.main(["tune-limit-cycle", str(s), "--gains", str(g), "--out", str(tmp_path / "t.json")]) == 2
     assert "has no tune-limit-cycle step" in capsys.readouterr().err
+    # the toy's own command and flag, built from its declarations
+    assert cli.main(["toy-settle", str(s), "--gains", str(g), "--out", str(tmp_path / "t.json")]) == 0
+    assert "toy settles at" in capsys.readouterr().out
+    assert json.loads((tmp_path / "t.json").read_text())["final"] > 0
+    assert cli.main(["synth", str(s), "--pole", "0.8", "--out", str(g)]) == 0
+    assert cli.main(["synth", str(s), "--pole", "1.5"]) == 2
+    assert "--pole: must be between 0 and 1, got 1.5" in capsys.readouterr().err
+    kim = Path(__file__).parents[2] / "examples" / "kim_flexible_joint.yaml"
+    assert cli.main(["synth", str(kim), "--pole", "0.8"]) == 2
+    assert "--pole: method 'delayed_output_lq' has no pole to place" in capsys.readouterr().err
 
 
 def test_the_spec_knows_the_registered_names(toys, tmp_path, capsys):
@@ -232,3 +272,12 @@ def test_a_plant_without_build_fails_at_registration():
 
     with pytest.raises(TypeError, match=r"lacks build\(\)"):
         plant_specs.register_plant(NoBuild)
+
+
+def test_the_command_modules_name_no_method():
+    """The command line asks the registered methods; it names none of them and branches on none."""
+    root = Path(__file__).parents[2] / "servosynth"
+    for name in ("cli.py", "io.py", "report.py", "sweep.py", "diagnose.py"):
+        text = (root / name).read_text()
+        for kind in methods.methods():
+            assert kind not in text, f"{name} names the method {kind!r}"
