@@ -17,7 +17,7 @@ Last printed line: JSON with ``ratio_vs_python_control``, ``monte_carlo_1000_s``
 (ours vs the reference over 30 s, volts).
 
 The Monte-Carlo runs one chunk of samples per worker in lockstep
-(:func:`servosynth.verification.lockstep.simulate_batch`: all runs advance together; the friction events
+(:func:`servosynth.verification.sampled.simulate_batch`: all runs advance together; the friction events
 of all runs in a sample are located together, on the same exact solution as the scalar code), then tests
 all runs for a limit cycle at once (:func:`servosynth.verification.checks.detect_limit_cycles`). One chunk
 per worker: a lockstep sample costs about the same for 100 runs as for 500 (numpy call overheads), so
@@ -41,10 +41,9 @@ import yaml
 from servosynth.plants import kim_flexible_joint
 from servosynth.synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
 from servosynth.verification.checks import detect_limit_cycles
-from servosynth.verification.lockstep import simulate_batch
 from servosynth.verification.parallel import local_pool
 from servosynth.verification.references import Step
-from servosynth.verification.simulate import Stiff, simulate
+from servosynth.verification.sampled import Stiff, simulate, simulate_batch
 
 T = 0.05
 # eq (11), read from the example where the paper's numbers live

@@ -1,5 +1,5 @@
 """Independent bench-record generator for the discrepancy tests: a servo loop simulated without
-``servosynth.verification.simulate``, recorded the way a bench records it.
+``servosynth.verification.sampled``, recorded the way a bench records it.
 
 Nothing here calls the replay simulator, the plant builders or the controller classes of servosynth:
 the plant equations (Kim's flexible joint from its physical parameters, or a user's A, B, C), the

@@ -61,7 +61,7 @@ class _SpecBase(StrictModel):
         v = self.verification
         if v.pwm_coast:
             from servosynth.plants.linear import LinearPlant
-            from servosynth.verification.simulate import pwm_coast_state
+            from servosynth.verification.sampled import pwm_coast_state
 
             plant = self.plant.build()
             if isinstance(plant, LinearPlant):
@@ -338,7 +338,7 @@ def spec_warnings(spec) -> list[str]:
             "describing-function prediction take the current as continuous"
         )
     elif v.pwm_supply is not None:
-        from servosynth.verification.simulate import pwm_coast_state
+        from servosynth.verification.sampled import pwm_coast_state
 
         try:
             pwm_coast_state(plant)

@@ -104,8 +104,8 @@ class VerificationSpec(StrictModel):
         return self
 
     def loop_options(self):
-        """The simulator's :class:`~servosynth.verification.simulate.LoopOptions` of this section."""
-        from servosynth.verification.simulate import LoopOptions
+        """The simulator's :class:`~servosynth.verification.sampled.LoopOptions` of this section."""
+        from servosynth.verification.sampled import LoopOptions
 
         return LoopOptions.from_mapping(self.model_dump())
 

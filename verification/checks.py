@@ -1,7 +1,7 @@
 """Requirement checks on simulated responses: step metrics, steady-state error, effort, stability,
 and limit-cycle detection in the tail of a response.
 
-All functions take plain arrays or a :class:`servosynth.verification.simulate.Solution` and return frozen
+All functions take plain arrays or a :class:`servosynth.verification.sampled.Solution` and return frozen
 result objects with a ``.plot()``. Times are in seconds, amplitudes in output units.
 """
 

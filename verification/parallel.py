@@ -39,8 +39,7 @@ PRELOAD = (
     "numpy",
     "scipy.linalg",
     "scipy.integrate",
-    "servosynth.verification.simulate",
-    "servosynth.verification.lockstep",
+    "servosynth.verification.sampled",
     "servosynth.verification.robot_sim",
 )
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")

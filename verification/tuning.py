@@ -18,7 +18,7 @@ method would need implicit differentiation through the root solve and a smoothed
 with 3-6 gains and ~10 ms per evaluation a simplex search costs about a second. The exact penalty
 ``M1/M1_0 + mu * sum(max(0, g_i))`` (scaled constraints) lets it start from an infeasible design
 (eq (11) overshoots 28 % on the linear loop). The describing function is approximate, so the result
-is confirmed by simulating the sticking-friction loop (:mod:`servosynth.verification.simulate`).
+is confirmed by simulating the sticking-friction loop (:mod:`servosynth.verification.sampled`).
 """
 
 from __future__ import annotations
@@ -137,7 +137,7 @@ def simulated_limit_cycle(
     """
     from servosynth.verification.checks import detect_limit_cycle
     from servosynth.verification.references import Step
-    from servosynth.verification.simulate import simulate
+    from servosynth.verification.sampled import simulate
 
     sol = simulate(plant, controller, Step(step_amplitude), t_final)
     return detect_limit_cycle(sol.t, sol.y, tail_fraction=tail_fraction)

@@ -253,7 +253,7 @@ def evaluate_gains(spec, gains: dict[str, float]) -> dict:
 def simulate_loop(spec, controller, reference, *, plant=None, **kw):
     """The spec's nonlinear sampled-data loop (its verification section's signal chain), on ``plant``
     (default the spec's own)."""
-    from servosynth.verification.simulate import simulate
+    from servosynth.verification.sampled import simulate
 
     v = spec.verification
     loop = kw.pop("loop", v.loop_options())

@@ -129,7 +129,7 @@ def test_diagnose_runs_on_a_record(designed, tmp_path):
     from servosynth import methods
     from servosynth.spec import load_spec
     from servosynth.verification.references import Step
-    from servosynth.verification.simulate import simulate
+    from servosynth.verification.sampled import simulate
 
     _, spec_path, gains, g = designed
     spec = load_spec(spec_path)

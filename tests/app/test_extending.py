@@ -114,7 +114,7 @@ class ToyPI(Method):
 
     def _run(self, spec, gains):
         from servosynth.verification.references import Step
-        from servosynth.verification.simulate import simulate
+        from servosynth.verification.sampled import simulate
 
         return simulate(
             spec.plant.build(),

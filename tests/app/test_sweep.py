@@ -69,7 +69,7 @@ def test_point_metrics_follow_the_model(kim):
     from servosynth.synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
     from servosynth.verification.checks import detect_limit_cycle
     from servosynth.verification.references import Step
-    from servosynth.verification.simulate import simulate
+    from servosynth.verification.sampled import simulate
 
     data, g = kim
     base = evaluate_point(data, g, {"friction_scale": 1.0})

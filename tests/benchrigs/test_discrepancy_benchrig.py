@@ -13,7 +13,7 @@ from servosynth import methods
 from servosynth.spec import load_spec as load_spec_path
 from servosynth.spec import parse_spec
 from servosynth.verification.references import Tabulated
-from servosynth.verification.simulate import LoopOptions, simulate
+from servosynth.verification.sampled import LoopOptions, simulate
 
 
 def _both(spec_path, gains_path, bench: br.Bench, loop: dict, plant_params: dict, edges, tf):
@@ -119,7 +119,7 @@ def test_gear_backlash_in_every_strategy_and_the_batch():
     """Stiff (Radau with events) and simulate_batch against the exact strategy on a 2 mrad play; a play
     of width 0 is the linear spring."""
     from servosynth.verification.references import Step
-    from servosynth.verification.simulate import Stiff, simulate_batch
+    from servosynth.verification.sampled import Stiff, simulate_batch
 
     spec = load_spec_path(br.KIM_SPEC)
     ctl = methods.get(spec.method.kind).controller(spec, json.loads(br.KIM_GAINS.read_text())["gains"])

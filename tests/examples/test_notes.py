@@ -78,7 +78,7 @@ def _kim_controller(gains) -> DelayedOutputController:
 def _hunt(plant, gains, t_final=60.0):
     from servosynth.verification.checks import detect_limit_cycle
     from servosynth.verification.references import Step
-    from servosynth.verification.simulate import simulate
+    from servosynth.verification.sampled import simulate
 
     sol = simulate(plant, _kim_controller(gains), Step(0.2), t_final)
     return sol, detect_limit_cycle(sol.t, sol.y)

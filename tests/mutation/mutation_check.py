@@ -86,21 +86,21 @@ MUTANTS = [
     Mutant("loeb_criterion_reversed", "synthesis/describing_function.py",
            "stable=bool(ds_dM.real < 0)", "stable=bool(ds_dM.real > 0)", DF,
            "Loeb's stability test of a predicted limit cycle reversed"),
-    # -- simulate.py: stick-slip logic and the sample loop
-    Mutant("stick_test_twice_the_level", "verification/simulate.py",
+    # -- sampled/: stick-slip logic and the sample loop
+    Mutant("stick_test_twice_the_level", "verification/sampled/hybrid.py",
            "e = abs(lam) - lev\n", "e = abs(lam) - 2 * lev\n", SIM,
            "a stuck element holds up to twice its friction level (consistency test)"),
-    Mutant("breakaway_at_half_the_level", "verification/simulate.py",
+    Mutant("breakaway_at_half_the_level", "verification/sampled/hybrid.py",
            "r[self.i1] += self.levels[i]", "r[self.i1] += 0.5 * self.levels[i]", SIM,
            "breakaway event fires at half the friction level"),
-    Mutant("sliding_friction_pushes", "verification/simulate.py",
+    Mutant("sliding_friction_pushes", "verification/sampled/hybrid.py",
            "F[:, self.i1] -= s * self.levels[i] * self.cols[i]",
            "F[:, self.i1] += s * self.levels[i] * self.cols[i]", SIM,
            "sliding Coulomb torque acts along the velocity instead of against it"),
-    Mutant("stuck_velocity_not_projected", "verification/simulate.py",
+    Mutant("stuck_velocity_not_projected", "verification/sampled/hybrid.py",
            "            F[self.vidx[list(stuck)], :] = 0.0\n", "", SIM,
            "the stuck velocity's derivative is not projected to zero"),
-    Mutant("computational_delay_swapped", "verification/simulate.py",
+    Mutant("computational_delay_swapped", "verification/sampled/simulate.py",
            "z[hyb.iu] = u_prev if (off == 0.0 and d_cmp > 0) else u",
            "z[hyb.iu] = u if (off == 0.0 and d_cmp > 0) else u_prev", SIM,
            "the new command is applied before the computational delay, the old one after it"),
@@ -273,7 +273,7 @@ def baseline(mutants, timeout: float) -> None:
     repo = _copy()
     try:
         probe = subprocess.run(
-            [sys.executable, "-c", "import servosynth.verification.simulate as s; print(s.__file__)"],
+            [sys.executable, "-c", "import servosynth.verification.sampled as s; print(s.__file__)"],
             cwd=repo,
             env={**os.environ, "PYTHONPATH": str(repo)},
             capture_output=True,

@@ -94,7 +94,7 @@ def test_robust_design_meets_every_requirement_at_every_plant():
 @pytest.mark.slow
 def test_nominal_simulated_limit_cycle_is_below_10_mV():
     from servosynth.verification.references import Step
-    from servosynth.verification.simulate import simulate
+    from servosynth.verification.sampled import simulate
 
     res = robust_result()
     c = DelayedOutputController.from_dict(_structure(ROBUST), res.gains)

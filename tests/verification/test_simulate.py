@@ -13,7 +13,7 @@ from servosynth.plants import FrictionElement, LinearPlant, kim_flexible_joint
 from servosynth.synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
 from servosynth.verification.checks import detect_limit_cycle, saturation_time, steady_state_error
 from servosynth.verification.references import Ramp, Step
-from servosynth.verification.simulate import Exact, LoopOptions, Stiff, expm_small, simulate
+from servosynth.verification.sampled import Exact, LoopOptions, Stiff, expm_small, simulate
 
 NO_FRICTION = LoopOptions(friction=False)
 

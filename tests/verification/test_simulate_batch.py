@@ -10,10 +10,10 @@ import yaml
 
 from servosynth.plants import kim_flexible_joint
 from servosynth.synthesis.delayed_output import DelayedOutputController, DelayedOutputStructure
-from servosynth.verification import lockstep
-from servosynth.verification.lockstep import simulate_batch
 from servosynth.verification.references import Ramp, Step
-from servosynth.verification.simulate import Exact, LoopOptions, expm_small, simulate
+from servosynth.verification.sampled import Exact, LoopOptions, expm_small, simulate, simulate_batch
+from servosynth.verification.sampled import batch as lockstep
+from servosynth.verification.sampled.expm import expm_batch
 
 T = 0.05
 # eq (11), read from the example where the paper's numbers live
@@ -143,14 +143,14 @@ def test_runs_handed_to_the_scalar_code(monkeypatch, how):
     if how == "long searches":
         monkeypatch.setattr(lockstep, "_MAX_STEPS", 0)
     else:
-        roots = lockstep._earliest_roots
+        roots = lockstep.earliest_roots
 
         def some_undecided(C):
             status, sigma, row = roots(C)
             status[(status == 1) & (np.arange(status.size) % 3 == 0)] = 2
             return status, sigma, row
 
-        monkeypatch.setattr(lockstep, "_earliest_roots", some_undecided)
+        monkeypatch.setattr(lockstep, "earliest_roots", some_undecided)
     plants, ctrl = _plants(4, seed=5), _ctrl()
     _assert_same(
         simulate_batch(plants, ctrl, Step(0.2), 10.0), [simulate(p, ctrl, Step(0.2), 10.0) for p in plants]
@@ -184,7 +184,7 @@ def test_batch_without_friction():
 def test_expm_batch_is_expm_small_matrix_by_matrix():
     rng = np.random.default_rng(0)
     A = rng.normal(size=(30, 9, 9)) * rng.choice([0.01, 1.0, 30.0], size=30)[:, None, None]
-    E = lockstep.expm_batch(A)
+    E = expm_batch(A)
     for a, e in zip(A, E, strict=True):
         np.testing.assert_array_equal(e, expm_small(a))
 

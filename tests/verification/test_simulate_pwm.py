@@ -6,9 +6,8 @@ import numpy as np
 import pytest
 
 from servosynth.plants import FrictionElement, LinearPlant
-from servosynth.verification.lockstep import simulate_batch
 from servosynth.verification.references import Step
-from servosynth.verification.simulate import PWM_DUTY_LEVELS, LoopOptions, Stiff, simulate
+from servosynth.verification.sampled import PWM_DUTY_LEVELS, LoopOptions, Stiff, simulate, simulate_batch
 
 A, B = -28.571, 274.26  # 1/s and rad/s² per V: the micromouse gearmotor's datasheet model
 KE = -A / B  # V per rad/s

@@ -4,7 +4,7 @@ logged command, and the whole loop from the reference.
 A :class:`Model` is what an effect can change: ``plant`` is the spec's plant object (anything with
 ``build()`` and ``parameters()`` / ``with_parameters()``, the ParametricPlant interface of
 servosynth.plants.parameters) and ``loop`` the fields of
-:class:`~servosynth.verification.simulate.LoopOptions` plus ``command_offset`` (a constant added to
+:class:`~servosynth.verification.sampled.LoopOptions` plus ``command_offset`` (a constant added to
 the command at the amplifier input, for which the simulator has no field).
 
 The amplifier chain after the point where a bench logs its command is, in this order:
@@ -22,7 +22,7 @@ from scipy.interpolate import CubicSpline
 
 from servosynth.plants.linear import LinearPlant
 from servosynth.verification.references import Tabulated
-from servosynth.verification.simulate import LoopOptions, simulate
+from servosynth.verification.sampled import LoopOptions, simulate
 
 LOOP_KEYS = tuple(f.name for f in fields(LoopOptions))
 CHAIN_KEYS = ("command_offset", "backlash", "dead_zone", "saturation")

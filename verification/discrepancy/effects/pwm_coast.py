@@ -4,10 +4,10 @@ off-time in which an H-bridge in coast (fast-decay) mode carries no current, in 
 A bridge that floats its outputs between pulses lets the current die out; the terminals then sit at
 the back-EMF, so the back-EMF only acts while the bridge conducts. Past a friction dead band the
 speed rises far faster than ``duty x supply`` predicts and then flattens towards the no-load speed
-(:attr:`~servosynth.verification.simulate.LoopOptions.pwm_coast`).
+(:attr:`~servosynth.verification.sampled.LoopOptions.pwm_coast`).
 
 Offered when the spec says the amplifier is a PWM bridge (``verification.pwm_supply``, its supply)
-and the input drives a motor speed with its back-EMF (:func:`~servosynth.verification.simulate.
+and the input drives a motor speed with its back-EMF (:func:`~servosynth.verification.sampled.
 pwm_coast_state`): a linear amplifier has no off-time, and the replay of this effect costs one set of
 exponentials per duty level.
 """
@@ -15,7 +15,7 @@ exponentials per duty level.
 from __future__ import annotations
 
 from servosynth.verification.discrepancy.effects import Candidate, Context, loop_value
-from servosynth.verification.simulate import pwm_coast_state
+from servosynth.verification.sampled import pwm_coast_state
 
 NAME = "pwm_coast"
 

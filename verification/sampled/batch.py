@@ -1,6 +1,6 @@
 """Lockstep simulation of one controller on many plants (Monte-Carlo and sweeps over plant parameters).
 
-:func:`simulate_batch` runs :func:`servosynth.verification.simulate.simulate` (``Exact`` solver) of many
+:func:`simulate_batch` runs :func:`~servosynth.verification.sampled.simulate` (``Exact`` solver) of many
 plants of one structure at once. Every friction mode of every plant (``3**n_elements`` per plant) is built
 up front, all plants at once: generators, event rows, the substep exponential (the scalar code's
 scaling and squaring, on the whole stack) and its powers. Each sample, the scalar quick test clears most
@@ -19,182 +19,23 @@ event), nearly the same for 100 runs as for 1000: batch as many runs as fit.
 
 from __future__ import annotations
 
-import functools
 import itertools
 import time
 
 import numpy as np
 
 from servosynth.plants.linear import as_plant
-from servosynth.verification.simulate import (
-    _K,
-    _SIG,
-    _SIG_POW,
-    Exact,
-    FrictionEvent,
-    LoopOptions,
-    SimulationStats,
-    Solution,
-    _Hybrid,
-    _Run,
-)
+from servosynth.verification.sampled.chain import LoopOptions
+from servosynth.verification.sampled.events import EXPONENTS, earliest_roots
+from servosynth.verification.sampled.expm import expm_batch, taylor_terms
+from servosynth.verification.sampled.hybrid import Hybrid
+from servosynth.verification.sampled.run import Run
+from servosynth.verification.sampled.simulate import simulate
+from servosynth.verification.sampled.solution import EVENT_KINDS, FrictionEvent, SimulationStats, Solution
+from servosynth.verification.sampled.strategies import Exact
 
-__all__ = ["simulate_batch"]
-
-_KINDS = ("stick", "breakaway", "reversal")
 # past this many event-search steps in one substep a run is handed to the scalar code (which stops Zeno runs)
 _MAX_STEPS = 200
-
-
-def expm_batch(A: np.ndarray) -> np.ndarray:
-    """:func:`~servosynth.verification.simulate.expm_small` of a stack ``A`` (..., n, n): the same
-    scaling, degree-18 Taylor series and squarings, matrix by matrix, computed for all at once."""
-    shape = A.shape
-    n = shape[-1]
-    A = A.reshape(-1, n, n)
-    nrm = np.abs(A).sum(axis=1).max(axis=1) if A.size else np.zeros(len(A))
-    with np.errstate(divide="ignore"):
-        s = np.where(nrm > 0.25, np.ceil(np.log2(nrm / 0.25)), 0.0).astype(int)
-    s = np.maximum(s, 0)
-    X = A / (2.0**s)[:, None, None]
-    eye = np.eye(n)
-    E = np.broadcast_to(eye, A.shape)
-    for k in range(18, 0, -1):
-        E = eye + (X @ E) / k
-    for j in range(int(s.max()) if s.size else 0):
-        sq = s > j
-        E[sq] = E[sq] @ E[sq]
-    return E.reshape(shape)
-
-
-def _taylor_terms(X: np.ndarray) -> int:
-    """How many terms of ``exp(X) = I + X + X^2/2! + ...`` :func:`~servosynth.verification.simulate.
-    _taylor_stack` sums for the hardest matrix of the stack ``X`` (B, n, n) (two terms in a row below
-    ``1e-17`` of the largest)."""
-    B, n = X.shape[0], X.shape[1]
-    term = np.broadcast_to(np.eye(n), X.shape)
-    peak, small = np.ones(B), np.zeros(B, int)
-    for k in range(1, 121):
-        term = term @ X / k
-        a = np.abs(term).sum(axis=1).max(axis=1)
-        peak = np.maximum(peak, a)
-        small = np.where(a <= 1e-17 * peak, small + 1, 0)
-        if np.all((small >= 2) | (a == 0.0)):
-            return k + 1
-    raise RuntimeError("Taylor series did not converge; lower max_substep")
-
-
-def _bracketed_roots(c, a, b, pa, pb):
-    """:func:`~servosynth.verification.simulate._bracketed_root` for many polynomials at once: rows of
-    ``c`` (ascending coefficients), brackets ``[a, b]`` with ``p(a) = pa > 0 > pb = p(b)``. Plain Newton
-    steps from the secant point first (a few suffice on these short brackets); a pair that does not
-    settle inside its bracket goes through the scalar routine's bracketed iteration."""
-    n, K = c.shape
-    CD = np.zeros((n, 2, K))  # the polynomial and its derivative
-    CD[:, 0] = c
-    CD[:, 1, :-1] = c[:, 1:] * _K[1:K]
-    x0 = a + pa * (b - a) / (pa - pb)
-    x = x0
-    X = np.ones((n, K))
-    for _ in range(6):
-        X[:, 1:] = x[:, None]
-        np.cumprod(X, axis=1, out=X)
-        pd = np.einsum("ijk,ik->ij", CD, X)
-        step = pd[:, 0] / np.where(pd[:, 1] != 0.0, pd[:, 1], np.inf)
-        x = x - step
-        if np.all(np.abs(step) <= 1e-16 + 2e-16 * np.abs(x)):
-            break
-    bad = ~((a < x) & (x < b) & (np.abs(step) <= 1e-16 + 2e-16 * np.abs(x)))
-    if bad.any():
-        x[bad] = _bracketed_newton(CD[bad], x0[bad], a[bad], b[bad])
-    return x
-
-
-def _bracketed_newton(CD, x, a, b):
-    """The scalar routine's iteration: Newton kept strictly inside the shrinking bracket."""
-    out = x.copy()
-    act = np.arange(x.size)
-    X = np.ones((x.size, CD.shape[2]))
-    for _ in range(200):
-        X[:, 1:] = x[:, None]
-        np.cumprod(X, axis=1, out=X)
-        pd = np.einsum("ijk,ik->ij", CD, X)
-        p, dp = pd[:, 0], pd[:, 1]
-        up = p > 0.0
-        a = np.where(up, x, a)
-        b = np.where(up, b, x)
-        mid = 0.5 * (a + b)
-        # a zero slope gives xn = x, now an end of the bracket: bisect
-        xn = x - p / np.where(dp != 0.0, dp, np.inf)
-        # strictly inside: an end of the bracket is already known not to be the root (and Newton
-        # steps that bounce between two ends a few ulp apart would not stop)
-        xn = np.where((a < xn) & (xn < b), xn, mid)
-        tol = 1e-16 + 2e-16 * np.abs(x)
-        zero = p == 0.0
-        stop = zero | (np.abs(xn - x) <= tol) | (b - a <= tol)
-        res = np.where(zero, x, xn)
-        if stop.all():
-            out[act] = res
-            return out
-        if stop.any():
-            out[act[stop]] = res[stop]
-            keep = ~stop
-            act, xn, a, b, CD, X = act[keep], xn[keep], a[keep], b[keep], CD[keep], X[keep]
-        x = xn
-    out[act] = x
-    return out
-
-
-def _earliest_roots(C: np.ndarray):
-    """:func:`~servosynth.verification.simulate._earliest_root` for a stack ``C`` (f, K, E) of event
-    polynomials. Returns ``(status, sigma, row)``: status 0 no root in (0, 1], 1 root ``sigma`` of
-    ``row``, 2 a tangential dip comes first (left to the scalar code)."""
-    f, K, _ = C.shape
-    P2 = _scan_matrix(K)
-    gd = P2 @ C  # values and slopes on the 17-point grid
-    n = _SIG.size
-    g, dg = gd[:, :n], gd[:, n:]
-    ga, gb, da, db = g[:, :-1], g[:, 1:], dg[:, :-1], dg[:, 1:]
-    pos = (ga > 0) & (gb > 0)
-    cross = (ga > 0) & (gb <= 0)
-    dip = pos & (da < 0) & (db > 0)
-    if dip.any():
-        h = _SIG[1]
-        dip &= np.minimum(ga + da * h, gb - db * h) < 0
-    n_int = n - 1
-    cp = cross.any(axis=2)
-    pc = np.where(cp.any(axis=1), cp.argmax(axis=1), n_int)
-    status = (pc < n_int).astype(int)
-    if dip.any():
-        dp = dip.any(axis=2)
-        pd = np.where(dp.any(axis=1), dp.argmax(axis=1), n_int)
-        status[(pd < n_int) & (pd <= pc)] = 2  # a dip no earlier crossing rules out
-    sigma, row = np.zeros(f), np.zeros(f, int)
-    rr = np.flatnonzero(status == 1)
-    if rr.size:
-        p = pc[rr]
-        pr, pj = np.nonzero(cross[rr, p, :])
-        run, pp = rr[pr], p[pr]
-        a, b = _SIG[pp], _SIG[pp + 1]
-        pa, pb = ga[run, pp, pj], gb[run, pp, pj]
-        s = b.copy()
-        neg = pb < 0
-        if neg.any():
-            s[neg] = _bracketed_roots(C[run[neg], :, pj[neg]], a[neg], b[neg], pa[neg], pb[neg])
-        S = np.full((rr.size, C.shape[2]), np.inf)
-        S[pr, pj] = s
-        j = S.argmin(axis=1)  # the earliest; on a tie the first row, as the scalar scan
-        sigma[rr], row[rr] = S[np.arange(rr.size), j], j
-    return status, sigma, row
-
-
-@functools.cache
-def _scan_matrix(K: int) -> np.ndarray:
-    """Values and slopes of a degree ``K - 1`` polynomial on the scalar scan's 17 points: (34, K)."""
-    P = _SIG_POW[:, :K]
-    D = np.zeros_like(P)
-    D[:, 1:] = P[:, : K - 1] * _K[1:K]
-    return np.vstack([P, D])
 
 
 class _Modes:
@@ -206,7 +47,7 @@ class _Modes:
     ``2 n_elements`` with the constant state, which never reaches 0.
     """
 
-    def __init__(self, hybs: list[_Hybrid], T: float, d0: float):
+    def __init__(self, hybs: list[Hybrid], T: float, d0: float):
         h0 = hybs[0]
         R, N, na, ne = len(hybs), h0.N, h0.na, len(h0.elements)
         i1 = h0.i1
@@ -267,7 +108,7 @@ class _Modes:
         BT[:, :, 1] = ET
         for j in range(2, nb):
             np.matmul(BT[:, :, j - 1], ET, out=BT[:, :, j])
-        self.Kt = _taylor_terms(X.reshape(Qn, N, N))
+        self.Kt = taylor_terms(X.reshape(Qn, N, N))
         self.keys, self.kv, self.nk, self.ne, self.E2, self.N = keys, kv, nk, ne, E2, N
         self.nb = nb
         self.key_index = {k: i for i, k in enumerate(keys)}
@@ -321,7 +162,7 @@ def _rv(z, AT):
 class _Lockstep:
     """The hybrid state of all runs (mode per run, event logs) and one sample's advance of all of them."""
 
-    def __init__(self, hybs: list[_Hybrid], T: float, d0: float):
+    def __init__(self, hybs: list[Hybrid], T: float, d0: float):
         self.hybs = hybs
         self.T = T
         self.md = md = _Modes(hybs, T, d0)
@@ -338,7 +179,7 @@ class _Lockstep:
         self.ETc = np.empty((R, md.N, md.N))
         self._events: list[tuple] = []  # (run, t, element, kind) arrays, in order of occurrence
         self._staged: list[tuple] = []
-        ramp = _K[: md.Kt]
+        ramp = EXPONENTS[: md.Kt]
         self._kpow = ramp
         self._inv_fact = 1.0 / np.cumprod(np.maximum(ramp, 1.0))
 
@@ -363,7 +204,7 @@ class _Lockstep:
             r, t, i, k = (np.concatenate(a) for a in zip(*self._events, strict=True))
             o = np.argsort(r, kind="stable")
             for rr, tt, ii, kk in zip(*(a[o].tolist() for a in (r, t, i, k)), strict=True):
-                out[rr].append(FrictionEvent(tt, self.names[ii], _KINDS[kk]))
+                out[rr].append(FrictionEvent(tt, self.names[ii], EVENT_KINDS[kk]))
         return [tuple(e) for e in out]
 
     def _zero_stuck(self, idx, z):
@@ -373,7 +214,7 @@ class _Lockstep:
             z[:, vs] = np.where(stuck, 0.0, z[:, vs])
 
     def _resolve(self, idx, z, felem, fval):
-        """The scalar ``_Hybrid.resolve`` for runs ``idx`` at states ``z``; ``felem``/``fval``: an element
+        """The scalar ``Hybrid.resolve`` for runs ``idx`` at states ``z``; ``felem``/``fval``: an element
         per run forced to slide that way (-1: none)."""
         md = self.md
         kv = md.kv[None]
@@ -411,7 +252,7 @@ class _Lockstep:
         self._staged.append((idx[s], t[s], i, kind))
 
     def _event(self, idx, z, rows, t):
-        """The scalar ``_Run.event`` for runs ``idx`` leaving their mode by event row ``rows`` at ``t``."""
+        """The scalar ``Run.event`` for runs ``idx`` leaving their mode by event row ``rows`` at ``t``."""
         md = self.md
         old = self.key[idx]
         elem = md.ev_elem[old, rows]
@@ -486,7 +327,7 @@ class _Lockstep:
         md = self.md
         self.n_fallback += 1
         hyb = self.hybs[r]
-        run = _Run(hyb, None, record=False)
+        run = Run(hyb, None, record=False)
         n0 = hyb.n_expm
         z, mode = run.advance_exact(z0.copy(), hyb.mode(md.keys[key0]), tk, self.T)
         self.n_expm[r] += hyb.n_expm - n0
@@ -501,7 +342,7 @@ class _Lockstep:
                     np.full(len(run.events), r),
                     np.array([e.t for e in run.events]),
                     np.array([el[e.element] for e in run.events]),
-                    np.array([_KINDS.index(e.kind) for e in run.events]),
+                    np.array([EVENT_KINDS.index(e.kind) for e in run.events]),
                 )
             )
 
@@ -542,7 +383,7 @@ class _Lockstep:
         return (idx[h_], zs[h_, i], pos[h_] + i, np.zeros(n), np.zeros(n, int)), end
 
     def _fine_step(self, Fs, tk):
-        """One pass of the scalar ``_Run._fine`` loop for every run in the event search."""
+        """One pass of the scalar ``Run._fine`` loop for every run in the event search."""
         md = self.md
         idx, z, pos, done, cnt = Fs
         q = idx * md.nk + self.key[idx]
@@ -569,7 +410,7 @@ class _Lockstep:
             has = neg.any(axis=1)
             ev_row[low[has]] = neg[has].argmax(axis=1)
         inh = ev_row >= 0
-        status, sigma, row = _earliest_roots(V @ PT)
+        status, sigma, row = earliest_roots(V @ PT)
         status[inh] = 3
         root = status == 1
         ev_row[root] = row[root]
@@ -668,7 +509,7 @@ def simulate_batch(
     x0=None,
     max_substep: float | None = None,
 ) -> list[Solution]:
-    """:func:`~servosynth.verification.simulate.simulate` (``Exact`` solver) of one controller on many
+    """:func:`~servosynth.verification.sampled.simulate` (``Exact`` solver) of one controller on many
     plants in lockstep.
 
     All runs advance together, sample by sample; the friction events of all runs are located together by
@@ -705,11 +546,9 @@ def simulate_batch(
         )
     sensor_lag = loop.sensor_lag
     solver = Exact(max_substep)
-    hybs = [_Hybrid(p, loop.friction, sensor_lag, max_substep) for p in plants]
+    hybs = [Hybrid(p, loop.friction, sensor_lag, max_substep) for p in plants]
     if any(h.contacts for h in hybs):
         # gear-backlash contact modes are not in the lockstep event search: one at a time, exactly
-        from servosynth.verification.simulate import simulate
-
         return [
             simulate(
                 p, controller, reference, t_final, loop=_run_loop(loop, r), x0=x0, solver=Exact(max_substep)
