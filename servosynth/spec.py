@@ -18,6 +18,7 @@ from servosynth.spec_base import (
     StrictModel,
     VerificationSpec,
     key_path,
+    verification_section,
 )
 
 
@@ -111,12 +112,14 @@ def spec_model():
         papers = tuple(dict.fromkeys(m.Paper for m in methods.methods().values() if m.Paper is not None))
         # the schema shows every method's Paper; the whole-spec check validates against the method's own
         paper_type = SkipValidation[Union[papers + (type(None),)]] if papers else Any  # noqa: UP007
+        section = verification_section()  # with the fields of any chain stage registered at run time
         _MODEL = create_model(
             "Spec",
             __base__=_SpecBase,
             plant=(union(plants, "model"), Field(description="plant model and its parameters")),
             method=(union(method_specs, "kind"), Field(description="design method and its weights")),
             paper=(paper_type, Field(None, description=_paper_description())),
+            verification=(section, Field(default_factory=section)),
         )
     return _MODEL
 

@@ -6,7 +6,16 @@ import re
 from typing import Annotated, Union
 
 import numpy as np
-from pydantic import AliasChoices, BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
+from pydantic import (
+    AliasChoices,
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    create_model,
+    model_validator,
+)
 
 
 class StrictModel(BaseModel):
@@ -54,53 +63,74 @@ class Requirements(StrictModel):
     )
 
 
-class VerificationSpec(StrictModel):
-    """Scenarios of ``servosynth verify`` for single-joint sampled loops and their signal chain (SI units).
+_VERIFICATION_DOC = """\
+Scenarios of ``servosynth verify`` for single-joint sampled loops and their signal chain (SI units).
 
-    The chain, in order each sample: sensor lag, sensor noise, ADC step, controller (its command is what
-    a bench logs), DAC step, play (backlash), amplifier dead band, saturation, computational delay; a PWM
-    bridge in coast mode (``pwm_coast``, ``pwm_supply``) then scales the back-EMF with the duty.
-    """
+The chain, in order each sample: sensor lag, sensor noise, ADC step, controller (its command is what
+a bench logs), DAC step, play (backlash), amplifier dead band, saturation, computational delay; a PWM
+bridge in coast mode (``pwm_coast``, ``pwm_supply``) then scales the back-EMF with the duty.
+"""
 
-    step: float = Field(0.2, description="step reference amplitude, output units (paper: 0.2 V)")
-    ramp_slope: float = Field(0.05, description="ramp reference slope, output units/s (paper: 0.05 V/s)")
-    t_final: float = Field(60.0, gt=0, description="simulated time per scenario, s")
-    disturbance: float = Field(0.0, description="constant disturbance torque, N·m")
-    saturation: float | None = Field(None, gt=0, description="amplifier limit |u|, input units")
-    dac_step: float | None = Field(
-        None,
-        gt=0,
-        validation_alias=AliasChoices("dac_step", "quantization"),
-        description="DAC step of the command, input units (`quantization` is accepted as its old name)",
-    )
-    adc_step: float | None = Field(None, gt=0, description="ADC step of the measured output, output units")
-    sensor_noise: float = Field(
-        0.0, ge=0, description="standard deviation of white noise on the sampled output, output units"
-    )
-    noise_seed: int = Field(0, ge=0, description="seed of the sensor-noise stream")
-    computational_delay: float = Field(0.0, ge=0, description="delay from sample to command, s")
-    sensor_lag: float | None = Field(None, gt=0, description="first-order sensor time constant, s")
-    dead_zone: float | None = Field(None, ge=0, description="amplifier dead band half-width, input units")
-    backlash: float | None = Field(
-        None, ge=0, description="play width between command and amplifier, input units"
-    )
-    friction: bool = Field(True, description="simulate the plant's Coulomb friction")
-    pwm_coast: float = Field(
-        0.0,
-        ge=0,
-        le=1,
-        description="fraction of each PWM off-time an H-bridge in coast (fast-decay) mode carries no "
-        "current (the back-EMF then acts only while it conducts); 0: continuous current. The input must be "
-        "the bridge's mean voltage driving a motor speed (armature inductance neglected), whose damping in "
-        "A is all taken as back-EMF",
-    )
-    pwm_supply: float | None = Field(None, gt=0, description="the PWM bridge's supply, input units")
-    tail_fraction: float = Field(0.3, gt=0, le=1, description="tail of the run checked for a limit cycle")
+# the scenario fields around the chain's; the chain's fields are generated from its stages
+_SCENARIO_HEAD = {
+    "step": (float, Field(0.2, description="step reference amplitude, output units (paper: 0.2 V)")),
+    "ramp_slope": (float, Field(0.05, description="ramp reference slope, output units/s (paper: 0.05 V/s)")),
+    "t_final": (float, Field(60.0, gt=0, description="simulated time per scenario, s")),
+}
+_SCENARIO_TAIL = {
+    "tail_fraction": (
+        float,
+        Field(0.3, gt=0, le=1, description="tail of the run checked for a limit cycle"),
+    ),
+}
+# the order the section lists the chain's fields in (the schema and the generated reference keep it);
+# a field not named here follows these, in signal order
+_SECTION_ORDER = (
+    "disturbance",
+    "saturation",
+    "dac_step",
+    "adc_step",
+    "sensor_noise",
+    "noise_seed",
+    "computational_delay",
+    "sensor_lag",
+    "dead_zone",
+    "backlash",
+    "friction",
+    "pwm_coast",
+    "pwm_supply",
+)
+
+
+def _section_field(p) -> tuple:
+    """``(annotation, FieldInfo)`` of the chain field ``p`` in the spec's section."""
+    kw = {"description": p.description}
+    if p.lower is not None:
+        kw["gt" if p.strict else "ge"] = p.lower
+    if p.upper is not None:
+        kw["le"] = p.upper
+    if p.aliases:
+        kw["validation_alias"] = AliasChoices(p.name, *p.aliases)
+    default = p.default if p.section_default is ... else p.section_default
+    return (p.type if p.section_type is None else p.section_type), Field(default, **kw)
+
+
+def _chain_fields(params) -> dict:
+    rank = {n: i for i, n in enumerate(_SECTION_ORDER)}
+    ordered = sorted((p for p in params if p.in_spec), key=lambda p: rank.get(p.name, len(rank)))
+    return {p.name: _section_field(p) for p in ordered}
+
+
+class _VerificationSection(StrictModel):
+    """What the generated section adds to its fields: the cross-field rules of the chain and its options."""
 
     @model_validator(mode="after")
-    def _coast_needs_supply(self):
-        if self.pwm_coast and self.pwm_supply is None:
-            raise ValueError("pwm_supply: needed when pwm_coast > 0 (the bridge's supply, input units)")
+    def _needed_fields(self):
+        from servosynth.verification.sampled import chain
+
+        for p in chain.params():
+            if p.in_spec and p.needs and getattr(self, p.name, None) and getattr(self, p.needs[0]) is None:
+                raise ValueError(f"{p.needs[0]}: needed when {p.name} > 0 ({p.needs[1]})")
         return self
 
     def loop_options(self):
@@ -108,6 +138,45 @@ class VerificationSpec(StrictModel):
         from servosynth.verification.sampled import LoopOptions
 
         return LoopOptions.from_mapping(self.model_dump())
+
+
+def _verification_spec():
+    from servosynth.verification.sampled import chain
+
+    params = tuple(p for s in chain.bundled() for p in s.params)
+    return create_model(
+        "VerificationSpec",
+        __base__=_VerificationSection,
+        __module__=__name__,
+        __doc__=_VERIFICATION_DOC,
+        **_SCENARIO_HEAD,
+        **_chain_fields(params),
+        **_SCENARIO_TAIL,
+    )
+
+
+VerificationSpec = _verification_spec()
+_SECTIONS: dict[tuple, type] = {}
+
+
+def verification_section():
+    """The spec's ``verification`` section for the chain as it is: :data:`VerificationSpec`, or a
+    subclass with the fields of the stages registered at run time
+    (:func:`servosynth.verification.sampled.chain.register`)."""
+    from servosynth.verification.sampled import chain
+
+    extra = tuple(p for s in chain.stages() if s not in chain.bundled() for p in s.params if p.in_spec)
+    if not extra:
+        return VerificationSpec
+    if extra not in _SECTIONS:
+        _SECTIONS[extra] = create_model(
+            "VerificationSpec",
+            __base__=VerificationSpec,
+            __module__=__name__,
+            __doc__=_VERIFICATION_DOC,
+            **_chain_fields(extra),
+        )
+    return _SECTIONS[extra]
 
 
 _IDENTIFIER = re.compile(r"[A-Za-z_]\w*")

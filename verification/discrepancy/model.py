@@ -4,28 +4,49 @@ logged command, and the whole loop from the reference.
 A :class:`Model` is what an effect can change: ``plant`` is the spec's plant object (anything with
 ``build()`` and ``parameters()`` / ``with_parameters()``, the ParametricPlant interface of
 servosynth.plants.parameters) and ``loop`` the fields of
-:class:`~servosynth.verification.sampled.LoopOptions` plus ``command_offset`` (a constant added to
-the command at the amplifier input, for which the simulator has no field).
-
-The amplifier chain after the point where a bench logs its command is, in this order:
-``command_offset`` -> play (``backlash``) -> dead band (``dead_zone``) -> ``saturation``, then a PWM
-bridge's coast mode (``pwm_coast``, in the simulator: it acts on the back-EMF); the DAC (``dac_step``)
-sits before the log point.
+:class:`~servosynth.verification.sampled.LoopOptions`, the signal chain's
+(:mod:`servosynth.verification.sampled.chain`). A bench logs its command after the DAC: the plant
+replay applies the chain's ``amplifier`` stages (after that point, e.g. offset, play, dead band,
+saturation) to the logged command, the closed replay runs the whole chain.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
 from servosynth.plants.linear import LinearPlant
 from servosynth.verification.references import Tabulated
-from servosynth.verification.sampled import LoopOptions, simulate
+from servosynth.verification.sampled import LoopOptions, chain, simulate
 
-LOOP_KEYS = tuple(f.name for f in fields(LoopOptions))
-CHAIN_KEYS = ("command_offset", "backlash", "dead_zone", "saturation")
+
+class _SpecLoopKeys(Sequence):
+    """The loop fields a spec's ``verification`` section states, as the chain has them (stages registered
+    at run time included)."""
+
+    @staticmethod
+    def _names() -> tuple[str, ...]:
+        return tuple(p.name for p in chain.params() if p.in_spec)
+
+    def __getitem__(self, i):
+        return self._names()[i]
+
+    def __len__(self) -> int:
+        return len(self._names())
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names())
+
+    def __contains__(self, key) -> bool:
+        return key in self._names()
+
+
+LOOP_KEYS = _SpecLoopKeys()
+"""The loop fields a spec can state (a loop field outside it, e.g. ``command_offset``, a diagnosis can fit
+but an updated spec cannot hold)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,26 +73,15 @@ class Model:
         return p
 
     def options(self, **over) -> LoopOptions:
-        return LoopOptions.from_mapping({k: v for k, v in {**self.loop, **over}.items() if k in LOOP_KEYS})
+        """The simulator's options of this model's loop (keys that are no chain field are left out)."""
+        names = {p.name for p in chain.params()}
+        return LoopOptions.from_mapping({k: v for k, v in {**self.loop, **over}.items() if k in names})
 
 
 def amplifier(loop: dict, u: np.ndarray) -> np.ndarray:
-    """The chain after the log point applied to a held command sequence (one value per sample)."""
-    u = np.asarray(u, float) + float(loop.get("command_offset") or 0.0)
-    b = float(loop.get("backlash") or 0.0)
-    if b:
-        h, out, p = 0.5 * b, np.empty_like(u), float(u[0])
-        for k, v in enumerate(u.tolist()):
-            p = min(max(p, v - h), v + h)
-            out[k] = p
-        u = out
-    dz = float(loop.get("dead_zone") or 0.0)
-    if dz:
-        u = np.where(np.abs(u) <= dz, 0.0, u - np.copysign(dz, u))
-    sat = loop.get("saturation")
-    if sat is not None:
-        u = np.clip(u, -float(sat), float(sat))
-    return u
+    """The chain after the log point (its ``amplifier`` stages) applied to a held command sequence (one
+    value per sample), at rest at the first command."""
+    return chain.apply_sequence(Model(None, loop).options(), ("amplifier",), u)
 
 
 def rest_state(plant: LinearPlant, y0: float, u0: float = 0.0, d: float = 0.0) -> np.ndarray:
@@ -204,15 +214,9 @@ def plant_replay(model: Model, held: np.ndarray, T: float, t_cmp: np.ndarray, y0
     applied = amplifier(model.loop, held)
     plant = model.build()
     d = float(model.loop.get("disturbance") or 0.0)
-    opts = model.options(
-        dac_step=None,
-        backlash=0.0,
-        dead_zone=0.0,
-        saturation=None,
-        sensor_lag=None,
-        sensor_noise=0.0,
-        adc_step=None,
-    )
+    # the measurement chain is not replayed (the sensor lag is applied to the output below), the
+    # command chain is already in ``applied``
+    opts = model.options().without("sensor", *chain.ALGEBRAIC)
     tau = model.loop.get("sensor_lag")
     # a record sampled at the sample instants needs no intersample output (nor its exponentials)
     on_grid = not tau and np.allclose(t_cmp / T, np.round(t_cmp / T), rtol=0.0, atol=1e-9)
@@ -240,36 +244,21 @@ def plant_replay(model: Model, held: np.ndarray, T: float, t_cmp: np.ndarray, y0
     return Replay(CubicSpline(sol.t, y)(np.clip(t_cmp, 0.0, sol.t[-1])), applied, xs, True)
 
 
-class _Chained:
-    """The spec's controller followed by the command offset (closed-loop replays)."""
-
-    def __init__(self, controller, offset: float, dac_step):
-        self.c, self.offset, self.dac, self.T = controller, offset, dac_step, controller.T
-
-    def initial_state(self, y0):
-        return self.c.initial_state(y0)
-
-    def step(self, state, y, r):
-        u, s = self.c.step(state, y, r)
-        if self.dac:
-            u = round(u / self.dac) * self.dac
-        return u + self.offset, s
-
-
 def closed_replay(model: Model, controller, reference, t_final: float, y0: float, *, seed: int | None = None):
     """The whole loop from the reference (the controller in it, with the spec's measurement chain and
     sensor noise of stream ``seed``); returns the Solution, or None when it fails."""
     plant = model.build()
-    off = float(model.loop.get("command_offset") or 0.0)
-    ctrl = _Chained(controller, off, model.loop.get("dac_step")) if off else controller
-    over = {"dac_step": None} if off else {}
-    if seed is not None:
-        over["noise_seed"] = seed
+    over = {} if seed is None else {"noise_seed": seed}
     d = float(model.loop.get("disturbance") or 0.0)
     try:
         with np.errstate(all="ignore"):
             sol = simulate(
-                plant, ctrl, reference, t_final, loop=model.options(**over), x0=rest_state(plant, y0, 0.0, d)
+                plant,
+                controller,
+                reference,
+                t_final,
+                loop=model.options(**over),
+                x0=rest_state(plant, y0, 0.0, d),
             )
     except (RuntimeError, ValueError, np.linalg.LinAlgError, OverflowError):
         return None

@@ -1,70 +1,59 @@
 """What experiment would tell two look-alike effects apart.
 
-For two changes of the linear plant (inertia, stiffness, input gain, time scale, viscous friction),
-both fitted to the same record: they agree where the record had energy, so the frequency where their
-command-to-output responses differ most is where a new reference (a sine, chirp or step train) should
-put its energy. For the nonlinear and loop effects the hint is the regime where their signatures part.
+For two changes of the linear plant (inertia, stiffness, input gain, time scale, viscous friction: a
+fit that changes ``A`` or ``B``), both fitted to the same record: they agree where the record had
+energy, so the frequency where their command-to-output responses differ most is where a new reference
+(a sine, chirp or step train) should put its energy. For the nonlinear and loop effects the hint is the
+regime where their signatures part, as the effect modules state it (their ``HINTS``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-_HINTS = {
-    frozenset({"dead_zone", "coulomb_friction"}): (
-        "a slow command reversal or an open-loop staircase of small command steps through zero (a dead "
-        "band acts on the command, friction on the velocity: they differ while braking)"
-    ),
-    frozenset({"constant_disturbance", "command_offset"}): (
-        "steps of both signs and a run into the amplifier limit (an offset passes the amplifier's dead "
-        "band and saturation, a load torque does not)"
-    ),
-    frozenset({"delay", "sensor_lag"}): (
-        "a fast reference step or a chirp up to the sample rate (a delay shifts the phase linearly in "
-        "frequency, a filter also attenuates)"
-    ),
-    frozenset({"saturation", "input_gain_scale"}): (
-        "steps of two sizes (saturation depends on the amplitude)"
-    ),
-    frozenset({"backlash", "dead_zone"}): (
-        "a command that reverses without crossing zero (play acts at every reversal)"
-    ),
-    frozenset({"gear_backlash", "backlash"}): (
-        "a run with the shaft held loaded on one side (a load torque or a slope): play in the command path "
-        "still acts at every command reversal, gear play only where the shaft torque reverses"
-    ),
-    frozenset({"gear_backlash", "stiffness_scale"}): (
-        "steps of two sizes: the gear play's lost motion is a fixed angle, a softer shaft's deflection grows "
-        "with the torque"
-    ),
-    frozenset({"gear_backlash", "coulomb_friction"}): (
-        "a slow torque reversal at standstill, measured at the load: gear play lets the motor move alone "
-        "through the gap, friction holds both"
-    ),
-}
+from servosynth.plants.linear import LinearPlant
 
-# effects that change the linear plant (A, B): their look-alikes part where the frequency responses do
-_LINEAR = {"inertia_scale", "stiffness_scale", "input_gain_scale", "time_scale", "viscous_friction"}
+
+def _hints() -> dict[frozenset, str]:
+    """Every effect's ``HINTS``, by the pair of effects they separate."""
+    from servosynth.verification.discrepancy.effects import modules
+
+    out = {}
+    for name, mod in modules().items():
+        for other, text in getattr(mod, "HINTS", {}).items():
+            out[frozenset({name, other})] = text
+    return out
+
+
+def _linear_change(base, fit):
+    """The plant of ``base`` with ``fit`` applied when the fit changes the plant's ``A`` or ``B`` (an
+    inertia, a stiffness, a gain, a time scale, a viscous friction), else None (a loop field, a friction
+    level, a gear play)."""
+    from servosynth.verification.discrepancy.effects import apply_all
+
+    if fit.candidate.plant_key is None:
+        return None
+    p0, p = base.build(), apply_all(base, {fit.candidate: fit.value}).build()
+    if not isinstance(p, LinearPlant) or (np.array_equal(p.A, p0.A) and np.array_equal(p.B, p0.B)):
+        return None
+    return p
 
 
 def separating_experiment(base, fit_a, fit_b) -> str:
     """One sentence: the experiment that would separate ``fit_a`` from ``fit_b`` (both on ``base``)."""
-    from servosynth.verification.discrepancy.effects import apply_all
-
-    a, b = fit_a.candidate, fit_b.candidate
-    if a.effect in _LINEAR and b.effect in _LINEAR:
-        try:
-            pa = apply_all(base, {a: fit_a.value}).build()
-            pb = apply_all(base, {b: fit_b.value}).build()
+    try:
+        pa, pb = _linear_change(base, fit_a), _linear_change(base, fit_b)
+        w = None
+        if pa is not None and pb is not None:
             w, diff, ga = _largest_difference(pa, pb)
-        except (ValueError, np.linalg.LinAlgError):
-            w = None
-        if w is not None:
-            return (
-                f"a reference with energy near {w:.3g} rad/s ({w / (2 * np.pi):.3g} Hz), where the two "
-                f"fitted models' command-to-output responses differ most ({100 * diff:.0f} %)"
-            )
-    hint = _HINTS.get(frozenset({a.effect, b.effect}))
+    except (ValueError, np.linalg.LinAlgError):
+        w = None
+    if w is not None:
+        return (
+            f"a reference with energy near {w:.3g} rad/s ({w / (2 * np.pi):.3g} Hz), where the two "
+            f"fitted models' command-to-output responses differ most ({100 * diff:.0f} %)"
+        )
+    hint = _hints().get(frozenset({fit_a.candidate.effect, fit_b.candidate.effect}))
     return hint or "a record with other reference amplitudes and directions"
 
 

@@ -7,8 +7,8 @@ amplifier, PWM bridge, disturbance); :class:`Exact` and :class:`Stiff` are the i
 """
 
 from servosynth.verification.sampled.batch import simulate_batch
-from servosynth.verification.sampled.chain import LoopOptions
 from servosynth.verification.sampled.expm import expm_small
+from servosynth.verification.sampled.options import LoopOptions
 from servosynth.verification.sampled.pwm import PWM_DUTY_LEVELS, pwm_coast_state
 from servosynth.verification.sampled.simulate import simulate
 from servosynth.verification.sampled.solution import FrictionEvent, SimulationStats, Solution

@@ -25,10 +25,11 @@ import time
 import numpy as np
 
 from servosynth.plants.linear import as_plant
-from servosynth.verification.sampled.chain import LoopOptions
+from servosynth.verification.sampled.chain import ARRAY, Pipe, Start
 from servosynth.verification.sampled.events import EXPONENTS, earliest_roots
 from servosynth.verification.sampled.expm import expm_batch, taylor_terms
 from servosynth.verification.sampled.hybrid import Hybrid
+from servosynth.verification.sampled.options import LoopOptions
 from servosynth.verification.sampled.run import Run
 from servosynth.verification.sampled.simulate import simulate
 from servosynth.verification.sampled.solution import EVENT_KINDS, FrictionEvent, SimulationStats, Solution
@@ -584,9 +585,10 @@ def simulate_batch(
     stuck_s = np.zeros((K + 1, R, ne), bool)
     c_init, c_step = _batch_controller(controller, R)
     cstate = None
-    measured = bool(loop.sensor_noise or loop.adc_step)
-    noise = loop.noise(K + 1, R)
-    chain, play = loop.has_command_chain, np.zeros(R)
+    start = Start(K + 1, R, 0.0, T)
+    measure = Pipe(loop, ("sample",), ARRAY, start)
+    command = Pipe(loop, ("command", "amplifier"), ARRAY, start)
+    measured, commanded = bool(measure), bool(command)
     iu = h0.iu
     stuckm = sim.md.stuckm
     for k in range(K + 1):
@@ -594,14 +596,14 @@ def simulate_batch(
         stuck_s[k] = stuckm[sim.key]
         ym = Z[:, n].copy() if sensor_lag else np.einsum("rj,rj->r", Czs, Z)
         if measured:
-            ym = loop.measure(ym, noise[k])
+            ym = measure(ym, k)
         ymeas[k] = ym
         if cstate is None:
             cstate = c_init(ym)
         u, cstate = c_step(cstate, ym, np.full(R, rs[k]))
         ucmd[k] = u
-        if chain:
-            u, play = loop.command_batch(u, play)
+        if commanded:
+            u = command(u, k)
         uapp[k] = u
         if k == K:
             break

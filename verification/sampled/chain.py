@@ -1,160 +1,541 @@
-"""The signal chain around the digital controller: sensor, sampler, command path and amplifier."""
+"""The signal chain around the digital controller, defined once as data: each stage's fields and behaviour.
+
+Each sample ``k`` a bench's loop runs through these points, in order::
+
+    y -> [sensor] -> sampler -> [sample] -> controller -> [command] -> log point -> [amplifier]
+      -> [hold] (ZOH, delayed) -> [bridge] -> [plant]
+
+A :class:`Stage` declares its fields (:class:`Param`: name, type, default, bounds, unit, description)
+and the point it sits at. The stages at the algebraic points (``sample``, ``command``, ``amplifier``)
+carry their behaviour too, ``step(ops, x, state, k) -> (x, state)``, written once for one run (``ops``
+is :data:`SCALAR`, plain floats) and for many (:data:`ARRAY`, numpy arrays of shape (runs,) or of a
+whole record); :class:`Pipe` and :func:`apply_sequence` run them for the scalar simulation, the
+lockstep batch and the discrepancy replays alike. The stages at the other points act in the dynamics
+(the sensor lag is a state, the hold is timing, the bridge and the plant change the generator) and are
+implemented by the simulator; they are declared here so that their fields are generated with the rest.
+
+:class:`~servosynth.verification.sampled.options.LoopOptions` (the simulator's options) and the spec's
+``verification`` section are generated from :func:`stages`; :func:`register` adds a stage at run time.
+"""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
+POINTS = ("sensor", "sample", "command", "amplifier", "hold", "bridge", "plant")
+"""Where a stage sits, in signal order: before the sampler (continuous time), on the sampled output, on
+the controller's command before the point where a bench logs it, after that point before the hold, the
+hold's timing, the power bridge, the plant."""
+
+ALGEBRAIC = ("sample", "command", "amplifier")
+"""The points whose stages act on one value per sample (and carry their ``step``)."""
+
+
+class _ScalarOps:
+    """Elementary operations on plain floats: one run's per-sample chain without array overhead."""
+
+    abs = staticmethod(abs)
+    minimum = staticmethod(min)
+    maximum = staticmethod(max)
+    copysign = staticmethod(math.copysign)
+
+    @staticmethod
+    def round(x):
+        # numpy's rule for inf and nan (returned as they are), Python's round-half-even otherwise
+        return round(x) if math.isfinite(x) else x
+
+    @staticmethod
+    def where(cond, a, b):
+        return a if cond else b
+
+
+class _ArrayOps:
+    """The same operations on numpy arrays (many runs, or a whole record at once)."""
+
+    abs = staticmethod(np.abs)
+    minimum = staticmethod(np.minimum)
+    maximum = staticmethod(np.maximum)
+    copysign = staticmethod(np.copysign)
+    round = staticmethod(np.round)
+    where = staticmethod(np.where)
+
+
+SCALAR = _ScalarOps()
+ARRAY = _ArrayOps()
+
 
 @dataclass(frozen=True)
-class LoopOptions:
-    """The signal chain around the digital controller: what a bench has between the sampler and the plant.
+class Param:
+    """One field of a stage: of :class:`~servosynth.verification.sampled.options.LoopOptions` and, unless
+    ``in_spec`` is False, of the spec's ``verification`` section.
 
-    Each sample ``k`` the chain runs in this order::
-
-        y(kT) -> sensor_lag -> + sensor_noise -> ADC step -> controller -> u_command (what a bench logs)
-              -> DAC step -> play (backlash) -> amplifier dead band -> saturation
-              -> held (ZOH) from kT + computational_delay -> PWM bridge (pwm_coast)
-
-    Parameters
-    ----------
-    computational_delay : float
-        Delay from the sample to the new command, s, in ``[0, T)``.
-    sensor_lag : float, optional
-        Time constant of a first-order lag between ``y`` and the sampler, s.
-    sensor_noise : float
-        Standard deviation of white Gaussian noise on the sampled output, output units. It goes through
-        the controller, as on a bench; seeded by ``noise_seed``.
-    noise_seed : int
-        Seed of the noise stream (the same seed gives the same run).
-    adc_step : float, optional
-        ADC step of the measured output, output units.
-    dac_step : float, optional
-        DAC step of the command, input units.
-    backlash : float
-        Width of a play between the command and the amplifier, input units (the output moves only when the
-        input leaves the band ``out +- backlash/2``).
-    dead_zone : float
-        Half-width of the amplifier dead band, input units: ``|u| <= dead_zone`` gives 0, beyond it
-        ``u - dead_zone sign(u)``.
-    saturation : float, optional
-        Amplifier limit ``|u| <= saturation``, input units.
-    disturbance : float, Step, Ramp or callable
-        Torque ``d(t)``, N·m, through the plant's ``E_disturbance``. A general callable needs the
-        :class:`Stiff` solver (chosen automatically).
-    friction : bool
-        False simulates the plant without its friction elements.
-    pwm_coast : float
-        Fraction, in ``[0, 1]``, of each PWM off-time in which an H-bridge in coast (fast-decay) mode
-        carries no current: the terminals then float at the back-EMF, so the mean armature voltage
-        is ``D Vs + pwm_coast (1 - D) Ke v`` for duty ``D = min(|u| / pwm_supply, 1)`` instead of
-        the command ``u = D Vs``. ``Ke v`` is the back-EMF of the state the input drives (``Ke =
-        -A[j, j] / B[j]``: all damping of that state taken as electrical). 0: continuous current.
-    pwm_supply : float, optional
-        The bridge's supply ``Vs``, input units (needed when ``pwm_coast`` > 0). A command above it is
-        full duty, ``D = 1``; the command itself is limited by ``saturation``, not here.
+    ``description`` is the one line the spec's schema shows (with the unit); ``details`` adds what the
+    options' docstring says beyond it. Bounds: ``value >= lower`` (``> lower`` when ``strict``) and
+    ``value <= upper``; a default of None means the field may be absent. ``needs`` names a field that a
+    nonzero value requires, and what that field is. ``section_type`` and ``section_default`` are the
+    section's where they differ from the options' (the section states absent play as null).
     """
 
-    computational_delay: float = 0.0
-    sensor_lag: float | None = None
-    sensor_noise: float = 0.0
-    noise_seed: int = 0
-    adc_step: float | None = None
-    dac_step: float | None = None
-    backlash: float = 0.0
-    dead_zone: float = 0.0
-    saturation: float | None = None
-    disturbance: object = 0.0
-    friction: bool = True
-    pwm_coast: float = 0.0
-    pwm_supply: float | None = None
-
-    def __post_init__(self):
-        for name in ("computational_delay", "sensor_noise", "backlash", "dead_zone", "pwm_coast"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"LoopOptions.{name} must be finite and >= 0, got {v}")
-        for name in ("sensor_lag", "adc_step", "dac_step", "saturation", "pwm_supply"):
-            v = getattr(self, name)
-            if v is not None and not (np.isfinite(v) and v > 0):
-                raise ValueError(f"LoopOptions.{name} must be None or finite and > 0, got {v}")
-        if self.pwm_coast > 1:
-            raise ValueError(f"LoopOptions.pwm_coast must be at most 1, got {self.pwm_coast}")
-        if self.pwm_coast and self.pwm_supply is None:
-            raise ValueError("LoopOptions.pwm_coast needs pwm_supply (the bridge's supply voltage)")
-
-    def replace(self, **changes) -> LoopOptions:
-        from dataclasses import replace
-
-        return replace(self, **changes)
-
-    @classmethod
-    def from_mapping(cls, values) -> LoopOptions:
-        """Options from a mapping with these field names (other keys ignored; None means absent)."""
-        kw = {}
-        for f in fields(cls):
-            v = values.get(f.name)
-            if v is not None:
-                kw[f.name] = v
-        return cls(**kw)
-
-    def as_mapping(self) -> dict:
-        """The options that differ from the defaults (what a spec's ``verification`` section states)."""
-        base = LoopOptions()
-        return {
-            f.name: getattr(self, f.name)
-            for f in fields(self)
-            if getattr(self, f.name) != getattr(base, f.name)
-        }
+    name: str
+    type: object
+    default: object
+    unit: str
+    description: str
+    details: str = ""
+    lower: float | None = None
+    strict: bool = False
+    upper: float | None = None
+    needs: tuple[str, str] | None = None
+    aliases: tuple[str, ...] = ()
+    in_spec: bool = True
+    section_type: object = None
+    section_default: object = ...
+    doc_type: str = ""
 
     @property
-    def has_command_chain(self) -> bool:
-        return bool(self.dac_step or self.backlash or self.dead_zone or self.saturation is not None)
+    def optional(self) -> bool:
+        return self.default is None
 
-    def command(self, u: float, play: float) -> tuple[float, float]:
-        """Applied command and the new play state (the play output) for one controller command ``u``."""
-        if self.dac_step:
-            u = round(u / self.dac_step) * self.dac_step
-        if self.backlash:
-            h = 0.5 * self.backlash
-            play = min(max(play, u - h), u + h)
-            u = play
-        if self.dead_zone:
-            u = 0.0 if abs(u) <= self.dead_zone else u - math.copysign(self.dead_zone, u)
-        if self.saturation is not None:
-            u = min(max(u, -self.saturation), self.saturation)
-        return u, play
+    def check(self, value, owner: str = "LoopOptions") -> None:
+        """ValueError naming ``owner.name`` when ``value`` is outside the bounds."""
+        if self.lower is None and self.upper is None:
+            return
+        if value is None and self.optional:
+            return
+        if self.lower is not None:
+            op = ">" if self.strict else ">="
+            ok = value is not None and np.isfinite(value)
+            ok = ok and (value > self.lower if self.strict else value >= self.lower)
+            if not ok:
+                absent = "None or " if self.optional else ""
+                raise ValueError(
+                    f"{owner}.{self.name} must be {absent}finite and {op} {self.lower:g}, got {value}"
+                )
+        if self.upper is not None and value > self.upper:
+            raise ValueError(f"{owner}.{self.name} must be at most {self.upper:g}, got {value}")
 
-    def command_batch(self, u: np.ndarray, play: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`command` for many runs at once (arrays of shape (R,))."""
-        if self.dac_step:
-            u = np.round(u / self.dac_step) * self.dac_step
-        if self.backlash:
-            h = 0.5 * self.backlash
-            play = np.minimum(np.maximum(play, u - h), u + h)
-            u = play
-        if self.dead_zone:
-            u = np.where(np.abs(u) <= self.dead_zone, 0.0, u - np.copysign(self.dead_zone, u))
-        if self.saturation is not None:
-            u = np.minimum(np.maximum(u, -self.saturation), self.saturation)
-        return u, play
 
-    def measure(self, y, noise):
-        """Sampled measurement the controller sees: ``y`` plus ``noise`` (already scaled), ADC-rounded."""
-        y = y + noise
-        if self.adc_step:
-            y = np.round(y / self.adc_step) * self.adc_step
-        return y
+@dataclass(frozen=True)
+class Start:
+    """What a stage's state starts from: the record length, the runs (None: one run, plain floats), the
+    input the chain has rested at before the first sample, and the sample time (s)."""
 
-    def noise(self, n_samples: int, runs: int | None = None) -> np.ndarray:
-        """The noise sequence of a run (``runs``: one independent stream per run, seeds seed, seed+1, ...)."""
-        if not self.sensor_noise:
-            return np.zeros(n_samples if runs is None else (n_samples, runs))
-        if runs is None:
-            return self.sensor_noise * np.random.default_rng(self.noise_seed).standard_normal(n_samples)
-        return self.sensor_noise * np.stack(
-            [np.random.default_rng(self.noise_seed + r).standard_normal(n_samples) for r in range(runs)],
-            axis=1,
-        )
+    n_samples: int
+    runs: int | None = None
+    rest: float = 0.0
+    T: float = 0.0
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One element of the signal chain: its fields, where it sits and (at an algebraic point) its behaviour.
+
+    ``start(values, start) -> state`` gives the state before the first sample from the stage's field
+    values (default: the one value itself); ``step(ops, x, state, k) -> (x, state)`` acts on sample ``k``.
+    ``stateful``: the state carries from sample to sample (a record is then applied sample by sample).
+    ``active(values)``: whether the stage acts (default: its first field is set and nonzero).
+    """
+
+    name: str
+    at: str
+    params: tuple[Param, ...]
+    step: Callable | None = None
+    start: Callable | None = None
+    stateful: bool = False
+    active: Callable | None = None
+
+    def __post_init__(self):
+        if self.at not in POINTS:
+            raise ValueError(f"stage {self.name!r}: at must be one of {', '.join(POINTS)}, got {self.at!r}")
+        if (self.at in ALGEBRAIC) != (self.step is not None):
+            raise ValueError(f"stage {self.name!r}: a stage at {', '.join(ALGEBRAIC)} has a step, no other")
+
+    def values(self, loop) -> tuple:
+        return tuple(getattr(loop, p.name) for p in self.params)
+
+    def acts(self, loop) -> bool:
+        v = self.values(loop)
+        if self.active is not None:
+            return bool(self.active(v))
+        return v[0] is not None and v[0] != 0
+
+    def initial(self, loop, start: Start):
+        v = self.values(loop)
+        return self.start(v, start) if self.start is not None else v[0]
+
+
+# ---- behaviours of the bundled algebraic stages (ops: SCALAR or ARRAY)
+
+
+def _noise_start(v, s: Start):
+    sigma, seed = v
+    if s.runs is None:
+        return sigma * np.random.default_rng(seed).standard_normal(s.n_samples)
+    return sigma * np.stack(
+        [np.random.default_rng(seed + r).standard_normal(s.n_samples) for r in range(s.runs)], axis=1
+    )
+
+
+def _add_noise(ops, x, seq, k):
+    return x + seq[k], seq
+
+
+def _quantise(ops, x, step, k):
+    return ops.round(x / step) * step, step
+
+
+def _offset(ops, x, c, k):
+    return x + c, c
+
+
+def _play_start(v, s: Start):
+    return 0.5 * v[0], s.rest  # half width, the play's output
+
+
+def _play(ops, x, state, k):
+    h, out = state
+    out = ops.minimum(ops.maximum(out, x - h), x + h)
+    return out, (h, out)
+
+
+def _dead_band(ops, x, dz, k):
+    return ops.where(ops.abs(x) <= dz, 0.0, x - ops.copysign(dz, x)), dz
+
+
+def _saturate(ops, x, limit, k):
+    return ops.minimum(ops.maximum(x, -limit), limit), limit
+
+
+_SUPPLY = "the bridge's supply, input units"
+
+_BUNDLED = (
+    Stage(
+        "sensor lag",
+        "sensor",
+        (
+            Param(
+                "sensor_lag",
+                float | None,
+                None,
+                "s",
+                "first-order sensor time constant, s",
+                "Time constant of a first-order lag between ``y`` and the sampler.",
+                lower=0,
+                strict=True,
+            ),
+        ),
+    ),
+    Stage(
+        "sensor noise",
+        "sample",
+        (
+            Param(
+                "sensor_noise",
+                float,
+                0.0,
+                "output units",
+                "standard deviation of white noise on the sampled output, output units",
+                "White and Gaussian; it goes through the controller, as on a bench.",
+                lower=0,
+            ),
+            Param(
+                "noise_seed",
+                int,
+                0,
+                "-",
+                "seed of the sensor-noise stream",
+                "The same seed gives the same run; run ``r`` of a batch draws from ``noise_seed + r``.",
+                lower=0,
+            ),
+        ),
+        step=_add_noise,
+        start=_noise_start,
+    ),
+    Stage(
+        "ADC",
+        "sample",
+        (
+            Param(
+                "adc_step",
+                float | None,
+                None,
+                "output units",
+                "ADC step of the measured output, output units",
+                lower=0,
+                strict=True,
+            ),
+        ),
+        step=_quantise,
+    ),
+    Stage(
+        "DAC",
+        "command",
+        (
+            Param(
+                "dac_step",
+                float | None,
+                None,
+                "input units",
+                "DAC step of the command, input units (`quantization` is accepted as its old name)",
+                "Before the log point: a bench logs the quantised command.",
+                lower=0,
+                strict=True,
+                aliases=("quantization",),
+            ),
+        ),
+        step=_quantise,
+    ),
+    Stage(
+        "command offset",
+        "amplifier",
+        (
+            Param(
+                "command_offset",
+                float,
+                0.0,
+                "input units",
+                "constant added to the command at the amplifier input, input units",
+                "An amplifier or DAC zero error; a diagnosis fits it, a spec does not state it.",
+                in_spec=False,
+            ),
+        ),
+        step=_offset,
+    ),
+    Stage(
+        "play",
+        "amplifier",
+        (
+            Param(
+                "backlash",
+                float,
+                0.0,
+                "input units",
+                "play width between command and amplifier, input units",
+                "The output moves only when the input leaves the band ``out +- backlash/2``.",
+                lower=0,
+                section_type=float | None,
+                section_default=None,
+            ),
+        ),
+        step=_play,
+        start=_play_start,
+        stateful=True,
+    ),
+    Stage(
+        "dead band",
+        "amplifier",
+        (
+            Param(
+                "dead_zone",
+                float,
+                0.0,
+                "input units",
+                "amplifier dead band half-width, input units",
+                "``|u| <= dead_zone`` gives 0, beyond it ``u - dead_zone sign(u)``.",
+                lower=0,
+                section_type=float | None,
+                section_default=None,
+            ),
+        ),
+        step=_dead_band,
+    ),
+    Stage(
+        "saturation",
+        "amplifier",
+        (
+            Param(
+                "saturation",
+                float | None,
+                None,
+                "input units",
+                "amplifier limit |u|, input units",
+                lower=0,
+                strict=True,
+            ),
+        ),
+        step=_saturate,
+    ),
+    Stage(
+        "computational delay",
+        "hold",
+        (
+            Param(
+                "computational_delay",
+                float,
+                0.0,
+                "s",
+                "delay from sample to command, s",
+                "In ``[0, T)``: the previous command is held until ``kT + computational_delay``.",
+                lower=0,
+            ),
+        ),
+    ),
+    Stage(
+        "PWM coast",
+        "bridge",
+        (
+            Param(
+                "pwm_coast",
+                float,
+                0.0,
+                "-",
+                "fraction of each PWM off-time an H-bridge in coast (fast-decay) mode carries no current "
+                "(the back-EMF then acts only while it conducts); 0: continuous current. The input must be "
+                "the bridge's mean voltage driving a motor speed (armature inductance neglected), whose "
+                "damping in A is all taken as back-EMF",
+                "The mean armature voltage is then ``D Vs + pwm_coast (1 - D) Ke v`` for duty "
+                "``D = min(|u| / pwm_supply, 1)`` instead of the command ``u = D Vs``, with "
+                "``Ke = -A[j, j] / B[j]`` the back-EMF constant of the state ``j`` the input drives.",
+                lower=0,
+                upper=1,
+                needs=("pwm_supply", _SUPPLY),
+            ),
+            Param(
+                "pwm_supply",
+                float | None,
+                None,
+                "input units",
+                "the PWM bridge's supply, input units",
+                "A command above it is full duty, ``D = 1``; the command itself is limited by "
+                "``saturation``, not here.",
+                lower=0,
+                strict=True,
+            ),
+        ),
+    ),
+    Stage(
+        "disturbance",
+        "plant",
+        (
+            Param(
+                "disturbance",
+                object,
+                0.0,
+                "N·m",
+                "constant disturbance torque, N·m",
+                "Torque ``d(t)`` through the plant's ``E_disturbance``: a float, a Step or Ramp reference, "
+                "or a callable (which needs the :class:`~servosynth.verification.sampled.Stiff` solver, "
+                "chosen automatically). The spec states a constant.",
+                section_type=float,
+                doc_type="float, Step, Ramp or callable",
+            ),
+        ),
+    ),
+    Stage(
+        "friction",
+        "plant",
+        (
+            Param(
+                "friction",
+                bool,
+                True,
+                "-",
+                "simulate the plant's Coulomb friction",
+                "False simulates the plant without its friction elements.",
+            ),
+        ),
+    ),
+)
+
+_STAGES: list[Stage] = list(_BUNDLED)
+_listeners: list[Callable[[], None]] = []
+
+
+def stages(at: tuple[str, ...] | None = None) -> tuple[Stage, ...]:
+    """The chain's stages in signal order (those at the points ``at``, or all)."""
+    return tuple(s for s in _STAGES if at is None or s.at in at)
+
+
+def params() -> tuple[Param, ...]:
+    """Every field of the chain, in signal order."""
+    return tuple(p for s in _STAGES for p in s.params)
+
+
+def bundled() -> tuple[Stage, ...]:
+    """The stages this package defines (the others were added by :func:`register`)."""
+    return _BUNDLED
+
+
+def register(stage: Stage, after: str | None = None) -> None:
+    """Add ``stage`` to the chain: after the stage named ``after``, by default after the last stage at its
+    point. Its fields become fields of the options and of the spec's section (the spec model is assembled
+    again once told so: ``servosynth.spec.registry_changed()``)."""
+    taken = {p.name for p in params()}
+    clash = [p.name for p in stage.params if p.name in taken]
+    if clash or any(s.name == stage.name for s in _STAGES):
+        raise ValueError(f"stage {stage.name!r}: name or field already in the chain ({', '.join(clash)})")
+    if after is None:
+        order = POINTS.index(stage.at)
+        i = max((j + 1 for j, s in enumerate(_STAGES) if POINTS.index(s.at) <= order), default=0)
+    else:
+        names = [s.name for s in _STAGES]
+        if after not in names:
+            raise ValueError(f"register: no stage {after!r} in the chain")
+        i = names.index(after) + 1
+    _STAGES.insert(i, stage)
+    _changed()
+
+
+def unregister(name: str) -> None:
+    """Remove a stage :func:`register` added."""
+    if any(s.name == name for s in _BUNDLED):
+        raise ValueError(f"stage {name!r} is part of the bundled chain")
+    _STAGES[:] = [s for s in _STAGES if s.name != name]
+    _changed()
+
+
+def on_change(fn: Callable[[], None]) -> None:
+    """Call ``fn`` whenever the chain changes (the options type keeps its docstring current)."""
+    _listeners.append(fn)
+
+
+def _changed() -> None:
+    for fn in _listeners:
+        fn()
+
+
+class Pipe:
+    """The acting stages of a loop at some points of the chain, each with its state: one call per sample.
+
+    ``ops`` is :data:`SCALAR` for one run (plain floats in, plain floats out) or :data:`ARRAY` for the
+    runs of a batch. ``bool(pipe)`` tells whether any stage acts.
+    """
+
+    def __init__(self, loop, at: tuple[str, ...], ops, start: Start):
+        acting = [s for s in stages(at) if s.acts(loop)]
+        self._steps = [s.step for s in acting]
+        self._states = [s.initial(loop, start) for s in acting]
+        self._ops = ops
+
+    def __bool__(self) -> bool:
+        return bool(self._steps)
+
+    def __call__(self, x, k: int):
+        ops, states = self._ops, self._states
+        for i, step in enumerate(self._steps):
+            x, states[i] = step(ops, x, states[i], k)
+        return x
+
+
+def apply_sequence(loop, at: tuple[str, ...], x, T: float = 0.0) -> np.ndarray:
+    """The stages of ``loop`` at the points ``at`` applied to a whole record ``x`` (one value per sample),
+    the chain at rest at the record's first value: a stateless stage on the array at once, a stateful one
+    sample by sample."""
+    x = np.asarray(x, float)
+    n = x.size
+    for s in stages(at):
+        if not s.acts(loop) or not n:
+            continue
+        state = s.initial(loop, Start(n, None, float(x[0]), T))
+        if not s.stateful:
+            x, _ = s.step(ARRAY, x, state, np.arange(n))
+            continue
+        out = np.empty(n)
+        for k, v in enumerate(x.tolist()):
+            out[k], state = s.step(SCALAR, v, state, k)
+        x = out
+    return x

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from servosynth.plants.linear import LinearPlant
-from servosynth.verification.sampled.chain import LoopOptions
 from servosynth.verification.sampled.hybrid import Hybrid, content_key
+from servosynth.verification.sampled.options import LoopOptions
 
 # duty resolution of the coast-mode PWM model: real duty is quantised, and 10 bits bound the distinct
 # dynamics of a run (one set of exponentials each) at a mean-voltage error below Vs / 2048

@@ -32,9 +32,10 @@ import time
 import numpy as np
 
 from servosynth.plants.linear import LinearPlant, as_plant
-from servosynth.verification.sampled.chain import LoopOptions
+from servosynth.verification.sampled.chain import SCALAR, Pipe, Start
 from servosynth.verification.sampled.expm import expm_small
 from servosynth.verification.sampled.hybrid import hybrid_for
+from servosynth.verification.sampled.options import LoopOptions
 from servosynth.verification.sampled.pwm import Coast
 from servosynth.verification.sampled.run import Run
 from servosynth.verification.sampled.solution import SimulationStats, Solution
@@ -146,9 +147,11 @@ def simulate(
     cstate = None
     u_prev = 0.0
     exact = isinstance(solver, Exact)
-    measured = bool(loop.sensor_noise or loop.adc_step)
-    noise = loop.noise(K + 1)
-    chain, play = loop.has_command_chain, 0.0
+    # the chain at rest at 0 before the first sample
+    start = Start(K + 1, None, 0.0, T)
+    measure = Pipe(loop, ("sample",), SCALAR, start)
+    command = Pipe(loop, ("command", "amplifier"), SCALAR, start)
+    measured, commanded = bool(measure), bool(command)
 
     def advance(z, mode, ta, L):
         # split at disturbance breakpoints (where the affine piece changes)
@@ -171,14 +174,14 @@ def simulate(
         stuck_s[k] = mode.stuck_mask
         ym = z[n] if sensor_lag else float(Cz @ z)
         if measured:
-            ym = float(loop.measure(ym, noise[k]))
+            ym = float(measure(ym, k))
         ymeas[k] = ym
         if cstate is None:
             cstate = controller.initial_state(ym)
         u, cstate = controller.step(cstate, ym, r_list[k])
         ucmd[k] = u
-        if chain:
-            u, play = loop.command(u, play)
+        if commanded:
+            u = command(u, k)
         uapp[k] = u
         if k == K:
             break

@@ -4,12 +4,16 @@ Every module defines ``NAME`` and ``candidates(ctx) -> list[Candidate]``: one ca
 effect can act (each friction element, each inertia, ...), each with one parameter, its physical
 bounds and what it sets: a plant parameter (placed by its role, from
 the plant spec's ``parameters()``, never by the plant's name) or a
-field of the loop. Adding an effect is one module plus one line in :data:`MODULES`.
+field of the loop (a field of a stage of :mod:`servosynth.verification.sampled.chain`). A module may
+also say, in ``HINTS`` (``{other effect: experiment}``), which experiment separates it from a look-alike.
+Adding an effect is one module in this package (:data:`MODULES` orders the bundled ones, the search's
+tie order; a module it does not list follows them by name), or :func:`register` at run time.
 """
 
 from __future__ import annotations
 
 import importlib
+import pkgutil
 from dataclasses import dataclass
 
 import numpy as np
@@ -108,8 +112,32 @@ def apply_all(nominal: Model, values: dict[Candidate, float]) -> Model:
     return Model(plant, {**nominal.loop, **loop_vals})
 
 
-def modules():
-    return {m: importlib.import_module(f"servosynth.verification.discrepancy.effects.{m}") for m in MODULES}
+_REGISTERED: dict[str, object] = {}
+
+
+def register(effect) -> None:
+    """Add an effect defined at run time: any object with ``NAME`` and ``candidates(ctx)`` (a module or a
+    namespace), searched after the bundled ones."""
+    if not (isinstance(getattr(effect, "NAME", None), str) and callable(getattr(effect, "candidates", None))):
+        raise TypeError("an effect has NAME (str) and candidates(ctx)")
+    if effect.NAME in modules():
+        raise ValueError(f"effect {effect.NAME!r} exists")
+    _REGISTERED[effect.NAME] = effect
+
+
+def unregister(name: str) -> None:
+    """Remove an effect :func:`register` added."""
+    del _REGISTERED[name]
+
+
+def modules() -> dict:
+    """Every effect by name, in search order: :data:`MODULES`, the package's other modules by name, then
+    the registered ones."""
+    out = {m: importlib.import_module(f"{__name__}.{m}") for m in MODULES}
+    for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name):
+        if info.name not in out and not info.name.startswith("_"):
+            out[info.name] = importlib.import_module(f"{__name__}.{info.name}")
+    return {**out, **_REGISTERED}
 
 
 def all_candidates(ctx: Context, names=None) -> list[Candidate]:

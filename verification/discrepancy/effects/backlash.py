@@ -7,6 +7,10 @@ from __future__ import annotations
 from servosynth.verification.discrepancy.effects import Candidate, Context, loop_value
 
 NAME = "backlash"
+# experiments that separate this effect from a look-alike the record cannot tell from it
+HINTS = {
+    "dead_zone": ("a command that reverses without crossing zero (play acts at every reversal)"),
+}
 
 
 def candidates(ctx: Context) -> list[Candidate]:

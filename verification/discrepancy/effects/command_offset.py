@@ -7,6 +7,13 @@ from __future__ import annotations
 from servosynth.verification.discrepancy.effects import Candidate, Context, loop_value
 
 NAME = "command_offset"
+# experiments that separate this effect from a look-alike the record cannot tell from it
+HINTS = {
+    "constant_disturbance": (
+        "steps of both signs and a run into the amplifier limit (an offset passes the amplifier's dead "
+        "band and saturation, a load torque does not)"
+    ),
+}
 
 
 def candidates(ctx: Context) -> list[Candidate]:

@@ -7,6 +7,13 @@ from __future__ import annotations
 from servosynth.verification.discrepancy.effects import Candidate, Context, loop_value
 
 NAME = "dead_zone"
+# experiments that separate this effect from a look-alike the record cannot tell from it
+HINTS = {
+    "coulomb_friction": (
+        "a slow command reversal or an open-loop staircase of small command steps through zero (a dead "
+        "band acts on the command, friction on the velocity: they differ while braking)"
+    ),
+}
 
 
 def candidates(ctx: Context) -> list[Candidate]:

@@ -9,6 +9,13 @@ from __future__ import annotations
 from servosynth.verification.discrepancy.effects import Candidate, Context, loop_value
 
 NAME = "delay"
+# experiments that separate this effect from a look-alike the record cannot tell from it
+HINTS = {
+    "sensor_lag": (
+        "a fast reference step or a chirp up to the sample rate (a delay shifts the phase linearly in "
+        "frequency, a filter also attenuates)"
+    ),
+}
 
 
 def candidates(ctx: Context) -> list[Candidate]:

@@ -14,6 +14,21 @@ from servosynth.plants.parameters import Role
 from servosynth.verification.discrepancy.effects import Candidate, Context, holding_torque
 
 NAME = "gear_backlash"
+# experiments that separate this effect from a look-alike the record cannot tell from it
+HINTS = {
+    "backlash": (
+        "a run with the shaft held loaded on one side (a load torque or a slope): play in the command path "
+        "still acts at every command reversal, gear play only where the shaft torque reverses"
+    ),
+    "stiffness_scale": (
+        "steps of two sizes: the gear play's lost motion is a fixed angle, a softer shaft's deflection grows "
+        "with the torque"
+    ),
+    "coulomb_friction": (
+        "a slow torque reversal at standstill, measured at the load: gear play lets the motor move alone "
+        "through the gap, friction holds both"
+    ),
+}
 
 
 def candidates(ctx: Context) -> list[Candidate]:

@@ -9,6 +9,10 @@ from __future__ import annotations
 from servosynth.verification.discrepancy.effects import Candidate, Context
 
 NAME = "saturation"
+# experiments that separate this effect from a look-alike the record cannot tell from it
+HINTS = {
+    "input_gain_scale": ("steps of two sizes (saturation depends on the amplitude)"),
+}
 
 
 def candidates(ctx: Context) -> list[Candidate]:
