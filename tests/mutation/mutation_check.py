@@ -87,8 +87,8 @@ MUTANTS = [
            "stable=bool(ds_dM.real < 0)", "stable=bool(ds_dM.real > 0)", DF,
            "Loeb's stability test of a predicted limit cycle reversed"),
     # -- sampled/: stick-slip logic and the sample loop
-    Mutant("stick_test_twice_the_level", "verification/sampled/hybrid.py",
-           "e = abs(lam) - lev\n", "e = abs(lam) - 2 * lev\n", SIM,
+    Mutant("stick_test_twice_the_level", "verification/sampled/events.py",
+           "np.maximum(np.abs(lam) - levels, 0.0)", "np.maximum(np.abs(lam) - 2 * levels, 0.0)", SIM,
            "a stuck element holds up to twice its friction level (consistency test)"),
     Mutant("breakaway_at_half_the_level", "verification/sampled/hybrid.py",
            "r[self.i1] += self.levels[i]", "r[self.i1] += 0.5 * self.levels[i]", SIM,

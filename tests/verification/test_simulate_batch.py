@@ -133,24 +133,14 @@ def test_event_lists_equal_the_scalar_code():
         np.testing.assert_array_equal(b.stuck, s.stuck)
 
 
-@pytest.mark.parametrize("how", ["undecided roots", "long searches"])
-def test_runs_handed_to_the_scalar_code(monkeypatch, how):
-    """A run the batch leaves undecided in a sample (a tangential dip first, or too many steps) takes that
+@pytest.mark.parametrize("max_steps", [0, 1])
+def test_runs_handed_to_the_scalar_code(monkeypatch, max_steps):
+    """A run the batch leaves undecided in a sample (its event search takes too many steps) takes that
     sample through the scalar event code; its events logged so far in the sample are dropped."""
     calls = []
     scalar = lockstep._Lockstep._scalar
     monkeypatch.setattr(lockstep._Lockstep, "_scalar", lambda self, *a: calls.append(1) or scalar(self, *a))
-    if how == "long searches":
-        monkeypatch.setattr(lockstep, "_MAX_STEPS", 0)
-    else:
-        roots = lockstep.earliest_roots
-
-        def some_undecided(C):
-            status, sigma, row = roots(C)
-            status[(status == 1) & (np.arange(status.size) % 3 == 0)] = 2
-            return status, sigma, row
-
-        monkeypatch.setattr(lockstep, "earliest_roots", some_undecided)
+    monkeypatch.setattr(lockstep, "_MAX_STEPS", max_steps)
     plants, ctrl = _plants(4, seed=5), _ctrl()
     _assert_same(
         simulate_batch(plants, ctrl, Step(0.2), 10.0), [simulate(p, ctrl, Step(0.2), 10.0) for p in plants]

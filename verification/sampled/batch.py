@@ -1,17 +1,15 @@
 """Lockstep simulation of one controller on many plants (Monte-Carlo and sweeps over plant parameters).
 
 :func:`simulate_batch` runs :func:`~servosynth.verification.sampled.simulate` (``Exact`` solver) of many
-plants of one structure at once. Every friction mode of every plant (``3**n_elements`` per plant) is built
-up front, all plants at once: generators, event rows, the substep exponential (the scalar code's
-scaling and squaring, on the whole stack) and its powers. Each sample, the scalar quick test clears most
-runs with one product per run and the rest of the sample is one more; the runs with a possible friction
-event in the sample (stick, breakaway, reversal) go together through the scalar code's steps,
-vectorised across runs: the substep grid test, the Taylor polynomials of the event functions over the
-flagged substep, their earliest root (17-point scan, then Newton in the bracket), the mode change (the
-consistent mode of the scalar ``resolve``, candidates in its order), and the rest of the substep and of
-the sample in the new mode. A run whose earliest candidate is a tangential dip (rare) takes that sample
-through the scalar event code. The events are therefore the scalar code's: the same sequence of modes,
-the same times to round-off.
+plants of one structure at once. Every friction mode of every plant is built up front
+(:class:`~.batch_modes.BatchModes`). Each sample, the quick test clears most runs with one product per
+run and the rest of the sample is one more; the runs with a possible friction event in the sample
+(stick, breakaway, reversal) go together through the event kernel the scalar run uses
+(:mod:`.events`), vectorised across runs: the substep grid test, the Taylor polynomials of the event
+functions over the flagged substep, their earliest root, the consistent mode after the event
+(candidates in the scalar order), and the rest of the substep and of the sample in the new mode. The
+events are therefore the scalar run's: the same sequence of modes, the same times to round-off. A run
+whose event search in one substep takes too many steps takes that sample through the scalar code.
 
 What a sample costs is the number of numpy calls of these steps (a few hundred when some run has an
 event), nearly the same for 100 runs as for 1000: batch as many runs as fit.
@@ -19,140 +17,30 @@ event), nearly the same for 100 runs as for 1000: batch as many runs as fit.
 
 from __future__ import annotations
 
-import itertools
 import time
 
 import numpy as np
 
 from servosynth.plants.linear import as_plant
+from servosynth.verification.sampled.batch_modes import BatchModes
 from servosynth.verification.sampled.chain import ARRAY, Pipe, Start
-from servosynth.verification.sampled.events import EXPONENTS, earliest_roots
-from servosynth.verification.sampled.expm import expm_batch, taylor_terms
+from servosynth.verification.sampled.events import (
+    EXPONENTS,
+    earliest_roots,
+    leaving_rows,
+    pick,
+    substep_flags,
+    violations,
+)
 from servosynth.verification.sampled.hybrid import Hybrid
 from servosynth.verification.sampled.options import LoopOptions
-from servosynth.verification.sampled.run import Run
+from servosynth.verification.sampled.run import Disturbance, Run
 from servosynth.verification.sampled.simulate import simulate
 from servosynth.verification.sampled.solution import EVENT_KINDS, FrictionEvent, SimulationStats, Solution
 from servosynth.verification.sampled.strategies import Exact
 
 # past this many event-search steps in one substep a run is handed to the scalar code (which stops Zeno runs)
 _MAX_STEPS = 200
-
-
-class _Modes:
-    """Every friction mode of every plant of a batch, as stacked arrays indexed by ``plant * nk + mode``.
-
-    Modes are listed in the scalar ``resolve``'s candidate order (fewest sliding elements first), so the
-    first consistent candidate and the least violation pick the same mode. Event rows of a mode are the
-    scalar mode's (sliding velocities, then both holding-torque margins of each stuck element), padded to
-    ``2 n_elements`` with the constant state, which never reaches 0.
-    """
-
-    def __init__(self, hybs: list[Hybrid], T: float, d0: float):
-        h0 = hybs[0]
-        R, N, na, ne = len(hybs), h0.N, h0.na, len(h0.elements)
-        i1 = h0.i1
-        vidx = h0.vidx
-        keys = sorted(itertools.product((0, 1, -1), repeat=ne), key=lambda k: sum(1 for s in k if s))
-        nk, E2 = len(keys), 2 * ne
-        kv = np.array(keys, int).reshape(nk, ne)
-        levels = np.array([h.levels for h in hybs]).reshape(R, ne)
-        cols = np.array([h.cols for h in hybs]).reshape(R, ne, na)
-        Fb = np.array([h.F_base for h in hybs])
-        M = np.zeros((R, nk, N, N))
-        Lam = np.zeros((R, nk, ne, N))
-        Phi = np.zeros((R, nk, E2, N))
-        Phi[..., i1] = 1.0
-        ev_elem = np.full((nk, E2), -1)
-        ev_force = np.zeros((nk, E2), bool)  # holding-torque row (breakaway) rather than velocity row
-        for q, key in enumerate(keys):
-            F = Fb.copy()
-            for i, s in enumerate(key):
-                if s:
-                    F[:, :, i1] -= s * levels[:, i, None] * cols[:, i]
-            stuck = [i for i, s in enumerate(key) if s == 0]
-            if stuck:
-                vs = vidx[stuck]
-                ES = cols[:, stuck].transpose(0, 2, 1)
-                Ls = -np.linalg.inv(ES[:, vs, :]) @ F[:, vs, :]
-                F = F + ES @ Ls
-                F[:, vs, :] = 0.0
-                Lam[:, q, stuck] = Ls
-            M[:, q, :na] = F
-            M[:, q, h0.iD, h0.id1] = 1.0
-            r = 0
-            for i, s in enumerate(key):
-                if s:
-                    Phi[:, q, r, :] = 0.0
-                    Phi[:, q, r, vidx[i]] = s
-                    ev_elem[q, r] = i
-                    r += 1
-            for j, i in enumerate(stuck):
-                for sg in (1.0, -1.0):
-                    row = -sg * Ls[:, j]
-                    row[:, i1] += levels[:, i]
-                    Phi[:, q, r] = row
-                    ev_elem[q, r], ev_force[q, r] = i, True
-                    r += 1
-        PhiM = Phi @ M
-        n_sub = np.array([max(1, int(np.ceil(T / h.h_max - 1e-9))) if ne else 1 for h in hybs])
-        hstep = T / n_sub
-        X = M * hstep[:, None, None, None]
-        Qn = R * nk
-        ET = np.ascontiguousarray(np.swapaxes(expm_batch(X).reshape(Qn, N, N), 1, 2))
-        # substep powers B_j = E B_(j-1) as the scalar grid builds them, transposed:
-        # B_j^T = B_(j-1)^T E^T (the same products)
-        nb = int(n_sub.max()) + 1
-        # (Qn, N, nb, N): B_j^T side by side, so z @ [B_0^T B_1^T ...] is one product per run
-        BT = np.empty((Qn, N, nb, N))
-        BT[:, :, 0] = np.eye(N)
-        BT[:, :, 1] = ET
-        for j in range(2, nb):
-            np.matmul(BT[:, :, j - 1], ET, out=BT[:, :, j])
-        self.Kt = taylor_terms(X.reshape(Qn, N, N))
-        self.keys, self.kv, self.nk, self.ne, self.E2, self.N = keys, kv, nk, ne, E2, N
-        self.nb = nb
-        self.key_index = {k: i for i, k in enumerate(keys)}
-        self.stuckm = kv == 0
-        self.ev_elem, self.ev_force = ev_elem, ev_force
-        self.vidx = vidx
-        self.levels = levels
-        self.scale = np.abs(cols[:, np.arange(ne), vidx]) * levels + 1e-300
-        self.n_sub, self.hstep = n_sub, hstep
-        self.nx, self.iD, self.i1, self.d0 = h0.iu + 1, h0.iD, h0.i1, d0
-        # every product below is a row vector times a stacked matrix (z @ A.T): stored transposed
-        t = lambda A: np.ascontiguousarray(np.swapaxes(A, -1, -2))  # noqa: E731
-        self.BT, self.XT = BT, t(X.reshape(Qn, N, N))
-        self._quick = np.empty((Qn, self.nx, (3 * nb - 2) * E2))  # filled per mode on first use
-        self._quick_c = np.empty((Qn, (3 * nb - 2) * E2))
-        self._quick_done = np.zeros(Qn, bool)
-        self.PhiT = t(Phi.reshape(Qn, E2, N))
-        self.PhiMT = t(PhiM.reshape(Qn, E2, N))
-        self.PPT = np.concatenate([self.PhiT, self.PhiMT], axis=2)
-        self.absPhiT, self.absPhiMT = np.abs(self.PhiT), np.abs(self.PhiMT)
-        self.LamT = t(Lam.reshape(Qn, ne, N))
-        # holding torques and friction-velocity accelerations of every mode of a plant, for resolve
-        self.LMT = t(np.concatenate([Lam, M[:, :, vidx, :]], axis=1).reshape(R, 2 * nk * ne, N))
-
-    def quick_rows(self, q):
-        """The scalar quick test of modes ``q``, transposed (n_q, nx, rows), and its constant offset: event
-        values on the substep grid and both tangents of every substep, all > 0 => no event in the sample
-        (a plant with fewer substeps than the batch's most tests a little past its sample end)."""
-        new = np.unique(q[~self._quick_done[q]])
-        if new.size:
-            E2 = self.E2
-            h = self.hstep[new // self.nk][:, None, None]
-            PT, PMT = self.PhiT[new], self.PhiMT[new]
-            rows = np.concatenate([PT, PT + h * PMT, PT - h * PMT], axis=2)[:, None]
-            B = self.BT[new].transpose(0, 2, 1, 3) @ rows
-            B = B.transpose(0, 2, 1, 3)  # (n, N, nb, 3 E2): values, + tangents, - tangents
-            QT = np.concatenate(
-                [B[:, :, :, :E2], B[:, :, :-1, E2 : 2 * E2], B[:, :, 1:, 2 * E2 :]], axis=2
-            ).reshape(new.size, self.N, -1)
-            self._quick[new] = QT[:, : self.nx]
-            self._quick_c[new] = QT[:, self.iD] * self.d0 + QT[:, self.i1]
-            self._quick_done[new] = True
-        return self._quick[q], self._quick_c[q]
 
 
 def _rv(z, AT):
@@ -166,7 +54,7 @@ class _Lockstep:
     def __init__(self, hybs: list[Hybrid], T: float, d0: float):
         self.hybs = hybs
         self.T = T
-        self.md = md = _Modes(hybs, T, d0)
+        self.md = md = BatchModes(hybs, T, d0)
         R = self.R = len(hybs)
         self.names = tuple(e.name for e in hybs[0].elements)
         self.key = np.zeros(R, int)
@@ -226,18 +114,9 @@ class _Lockstep:
             fm = np.arange(md.ne)[None, :] == felem[:, None]
             ok = np.where(fm[:, None, :], kv == fval[:, None, None], ok)
         allowed = ok.all(axis=2)
-        lam, acc = _rv(z, md.LMT[idx]).reshape(idx.size, 2, md.nk, md.ne).transpose(1, 0, 2, 3)
-        lev = md.levels[idx][:, None, :]
-        e = np.abs(lam) - lev
-        stuck = md.stuckm[None]
-        cst = np.where(stuck & (e > 0.0), e / lev, 0.0)
-        a = kv * acc
-        csl = np.where(~stuck & free & (a < 0), -a / md.scale[idx][:, None, :], 0.0)
-        # per element one of the two is 0: with two elements the sum is the scalar's (stuck, then sliding)
-        viol = (cst + csl).sum(axis=2)
-        good = allowed & (viol <= 1e-12)
-        viol = np.where(allowed, viol, np.inf)
-        return np.where(good.any(axis=1), good.argmax(axis=1), viol.argmin(axis=1))
+        lam, sacc = _rv(z, md.LMT[idx]).reshape(idx.size, 2, md.nk, md.ne).transpose(1, 0, 2, 3)
+        lev, scale = md.levels[idx][:, None, :], md.scale[idx][:, None, :]
+        return pick(violations(lam, sacc, free, lev, scale), allowed)
 
     def _log(self, idx, old, new, t):
         md = self.md
@@ -328,9 +207,9 @@ class _Lockstep:
         md = self.md
         self.n_fallback += 1
         hyb = self.hybs[r]
-        run = Run(hyb, None, record=False)
+        run = Run(hyb, Disturbance.of(self.md.d0), record=False)
         n0 = hyb.n_expm
-        z, mode = run.advance_exact(z0.copy(), hyb.mode(md.keys[key0]), tk, self.T)
+        z, mode = Exact().advance(run, z0.copy(), hyb.mode(md.keys[key0]), tk, self.T)
         self.n_expm[r] += hyb.n_expm - n0
         Znew[r] = z
         self.key[r] = md.key_index[mode.key]
@@ -359,15 +238,7 @@ class _Lockstep:
         GD = zs @ md.PPT[q]
         G, D = GD[:, :, : md.E2], GD[:, :, md.E2 :]
         h = md.hstep[idx][:, None, None]
-        Ga, Gb, Da, Db = G[:, :-1], G[:, 1:], D[:, :-1], D[:, 1:]
-        # sign change, or a dip between two positive values that the tangents say may cross 0
-        flag = Gb < 0
-        at0 = Gb == 0
-        if at0.any():
-            flag |= at0 & (Ga > 0)
-        dip = (Da < 0) & (Db > 0)
-        if dip.any():
-            flag |= dip & (np.minimum(Ga + Da * h, Gb - Db * h) < 0)
+        flag = substep_flags(G[:, :-1], G[:, 1:], D[:, :-1], D[:, 1:], h)
         sub = flag.any(axis=2) & (np.arange(nbl - 1)[None, :] < m[:, None])
         hit = sub.any(axis=1)
         end = None
@@ -384,7 +255,7 @@ class _Lockstep:
         return (idx[h_], zs[h_, i], pos[h_] + i, np.zeros(n), np.zeros(n, int)), end
 
     def _fine_step(self, Fs, tk):
-        """One pass of the scalar ``Run._fine`` loop for every run in the event search."""
+        """One pass of :meth:`Exact._fine`'s loop for every run in the event search."""
         md = self.md
         idx, z, pos, done, cnt = Fs
         q = idx * md.nk + self.key[idx]
@@ -405,22 +276,21 @@ class _Lockstep:
         if low.size:  # a row at or below 0 at the start: a missed or inherited sign is resolved here
             ql, zl, gl = q[low], z[low], g0[low]
             az = np.abs(zl)
-            tol = 1e-12 * (_rv(az, md.absPhiT[ql]) + 1e-300)
-            dtol = 1e-9 * (_rv(az, md.absPhiMT[ql]) + 1e-300)
-            neg = (gl < -tol) | ((gl <= 0) & (_rv(zl, md.PhiMT[ql]) < -dtol))
+            size_g, size_s = _rv(az, md.absPhiT[ql]), _rv(az, md.absPhiMT[ql])
+            neg = leaving_rows(gl, _rv(zl, md.PhiMT[ql]), size_g, size_s)
             has = neg.any(axis=1)
             ev_row[low[has]] = neg[has].argmax(axis=1)
         inh = ev_row >= 0
-        status, sigma, row = earliest_roots(V @ PT)
-        status[inh] = 3
-        root = status == 1
-        ev_row[root] = row[root]
-        und = status == 2
-        fall = idx[und].tolist() if und.any() else []
+        hit = earliest_roots(V @ PT)
+        sigma, root = np.ones(f), np.zeros(f, bool)
+        if hit is not None:
+            rr, sigma[hit[0]], row = hit
+            root[rr] = ~inh[rr]
+            ev_row[rr[root[rr]]] = row[root[rr]]
         # the state at the root, or at the substep end where no root (sums of the terms)
         s_end = np.where(root, sigma, 1.0)
         z_end = np.matmul((s_end[:, None] ** self._kpow)[:, None, :], V)[:, 0]
-        z = np.where((status < 2)[:, None], z_end, z)
+        z = np.where(inh[:, None], z, z_end)
         done = np.where(root, done + sigma * rem, done)
         evs = np.flatnonzero(inh | root)
         if evs.size:
@@ -428,10 +298,8 @@ class _Lockstep:
             self._event(idx[evs], ze, ev_row[evs], tk + pos[evs] * L[evs] + done[evs])
             z[evs] = ze
         cnt = cnt + 1
-        if cnt.max() > _MAX_STEPS:
-            over = (cnt > _MAX_STEPS) & ~und
-            fall += idx[over].tolist()
-            und = und | over
+        und = cnt > _MAX_STEPS  # handed to the scalar event code, from the sample start
+        fall = idx[und].tolist() if und.any() else []
         going = (inh | root) & ~und & (L - done > 1e-13 * L)
         ended = ~(going | und)
         nF = None
@@ -514,8 +382,9 @@ def simulate_batch(
     plants in lockstep.
 
     All runs advance together, sample by sample; the friction events of all runs are located together by
-    the scalar code's steps (see the module docstring), so each result equals ``simulate(plants[i], ...)``
-    to round-off, events included (a decision within round-off of an event boundary may differ). For
+    the scalar run's event kernel (see the module docstring), so each result equals
+    ``simulate(plants[i], ...)`` to round-off, events included (a decision within round-off of an event
+    boundary may differ). For
     Monte-Carlo runs and sweeps over plant parameters. All plants need the same state, input and
     friction-element structure. ``loop`` as for :func:`simulate`, with a constant disturbance (N·m) and no
     computational delay; run ``r`` draws its sensor noise from seed ``loop.noise_seed + r``. No

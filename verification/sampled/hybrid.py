@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from servosynth.plants.linear import LinearPlant
+from servosynth.verification.sampled.events import pick, violations
 from servosynth.verification.sampled.expm import expm_small, taylor_stack
 
 
@@ -31,7 +32,6 @@ class Mode:
     stuck_mask: np.ndarray
     stuck_levels: np.ndarray
     stuck_vidx: np.ndarray  # velocity indices of the stuck elements
-    sliding: tuple  # (velocity index, sign, generator row, acceleration scale) per sliding element
     ev_to: tuple = ()  # per event row: the contact state it switches to (None: a friction event)
     grids: dict = field(default_factory=dict)
     taylors: dict = field(default_factory=dict)
@@ -41,7 +41,6 @@ class Mode:
         self.PhiPhiM_T = np.vstack([self.Phi, self.PhiM]).T.copy()
         self.Phi_T = self.Phi.T.copy()
         self.absPhi, self.absPhiM = np.abs(self.Phi), np.abs(self.PhiM)
-        self.stuck_levels_list = self.stuck_levels.tolist()
 
 
 class Hybrid:
@@ -74,6 +73,8 @@ class Hybrid:
         self.cols = np.array([pad(e.column) for e in self.elements]).reshape(len(self.elements), na)
         self.vidx = np.array([e.velocity_index for e in self.elements], int)
         self.levels = np.array([float(e.level) for e in self.elements])
+        # the deceleration a friction level alone gives its velocity: the unit of a wrong-way acceleration
+        self.scale = np.abs(self.cols[np.arange(len(self.elements)), self.vidx]) * self.levels + 1e-300
         contacts = tuple(g for g in plant.gear_backlash if g.width > 0)
         self.contacts = contacts
         self.nf = len(self.elements)
@@ -156,11 +157,6 @@ class Hybrid:
                 to.append(0 if s else sg)
         Phi = np.array(rows).reshape(len(rows), N)
         mask = np.array([s == 0 for s in key_f], bool)
-        sliding = tuple(
-            (int(self.vidx[i]), s, M[self.vidx[i]], abs(self.cols[i, self.vidx[i]]) * self.levels[i] + 1e-300)
-            for i, s in enumerate(key_f)
-            if s
-        )
         return Mode(
             key,
             M,
@@ -173,7 +169,6 @@ class Hybrid:
             mask,
             self.levels[list(stuck)],
             self.vidx[list(stuck)],
-            sliding,
             tuple(to),
         )
 
@@ -212,22 +207,6 @@ class Hybrid:
         return ts
 
     # ---- consistency
-    def consistent_violation(self, key, z) -> float:
-        """0 when ``key`` is a consistent mode at ``z`` (stuck torques within levels, sliding-from-
-        rest elements accelerating the way they slide), else a positive violation measure."""
-        m = self._modes.get(key) or self.mode(key)
-        viol = 0.0
-        for lam, lev in zip((m.Lam @ z).tolist(), m.stuck_levels_list, strict=True):
-            e = abs(lam) - lev
-            if e > 0.0:
-                viol += e / lev
-        for v, s, row, scale in m.sliding:
-            if z[v] == 0.0:
-                a = s * (row @ z)
-                if a < 0:  # relative to the deceleration the friction level alone gives
-                    viol += -a / scale
-        return viol
-
     def contact_state(self, z) -> tuple[int, ...]:
         """Contact part of the mode key at ``z`` from the deflections (on a boundary: apart)."""
         if not self.contacts:
@@ -254,17 +233,29 @@ class Hybrid:
         ck = (tuple(opts), contact)
         cands = self._cands.get(ck)
         if cands is None:
-            cands = self._cands[ck] = [
-                k + contact for k in sorted(itertools.product(*opts), key=lambda k: sum(1 for s in k if s))
-            ]
-        best, best_v = None, np.inf
-        for key in cands:
-            v = self.consistent_violation(key, z)
-            if v <= 1e-12:
-                return key
-            if v < best_v:
-                best, best_v = key, v
-        return best
+            cands = self._cands[ck] = self._candidates(opts, contact)
+        keys, LM = cands
+        if len(keys) == 1:
+            return keys[0]
+        la = (LM @ z).reshape(len(keys), 2, self.nf)
+        viol = violations(la[:, 0], la[:, 1], z[self.vidx] == 0.0, self.levels, self.scale)
+        return keys[int(pick(viol))]
+
+    def _candidates(self, opts, contact):
+        """The candidate modes of an option pattern, fewest sliding elements first, with their holding
+        torques and friction-velocity accelerations (times the direction of sliding) stacked: rows
+        ``(mode, torque or acceleration, element)``, zero where the element slides or is stuck."""
+        keys = [k + contact for k in sorted(itertools.product(*opts), key=lambda k: sum(1 for s in k if s))]
+        nf, N = self.nf, self.N
+        LM = np.zeros((len(keys), 2, nf, N))
+        for q, key in enumerate(keys):
+            m = self.mode(key)
+            for j, i in enumerate(m.stuck):
+                LM[q, 0, i] = m.Lam[j]
+            for i, s in enumerate(key[:nf]):
+                if s:
+                    LM[q, 1, i] = s * m.M[self.vidx[i]]
+        return keys, LM.reshape(-1, N)
 
 
 _HYBRID_CACHE: dict[tuple, tuple] = {}

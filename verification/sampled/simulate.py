@@ -33,27 +33,12 @@ import numpy as np
 
 from servosynth.plants.linear import LinearPlant, as_plant
 from servosynth.verification.sampled.chain import SCALAR, Pipe, Start
-from servosynth.verification.sampled.expm import expm_small
 from servosynth.verification.sampled.hybrid import hybrid_for
 from servosynth.verification.sampled.options import LoopOptions
 from servosynth.verification.sampled.pwm import Coast
-from servosynth.verification.sampled.run import Run
+from servosynth.verification.sampled.run import Disturbance, Run
 from servosynth.verification.sampled.solution import SimulationStats, Solution
 from servosynth.verification.sampled.strategies import Exact, Stiff
-
-
-def _disturbance(disturbance):
-    """(callable d(t), breakpoints, affine(t) or None) for the supported disturbance forms."""
-    if disturbance is None:
-        disturbance = 0.0
-    if np.isscalar(disturbance):
-        d = float(disturbance)
-        return (lambda t: d), (), (lambda t: (d, 0.0))
-    if hasattr(disturbance, "affine") and hasattr(disturbance, "breakpoints"):
-        return (lambda t: float(disturbance(t))), tuple(disturbance.breakpoints), disturbance.affine
-    if callable(disturbance):
-        return (lambda t: float(disturbance(t))), (), None
-    raise TypeError("disturbance must be a float, a Step/Ramp reference, or a callable t -> N·m")
 
 
 def simulate(
@@ -102,18 +87,16 @@ def simulate(
     d_cmp = float(loop.computational_delay)
     if not 0.0 <= d_cmp < T:
         raise ValueError("computational_delay must lie in [0, T)")
-    dist, breaks, affine = _disturbance(loop.disturbance)
+    disturbance = Disturbance.of(loop.disturbance)
     if solver is None:
-        solver = Exact() if affine is not None else Stiff()
-    if isinstance(solver, Exact) and affine is None:
-        raise ValueError("Exact() needs a constant, Step or Ramp disturbance; use solver=Stiff()")
-    hyb = hybrid_for(plant, loop.friction, sensor_lag, getattr(solver, "max_substep", None))
-    coast = Coast(hyb, plant, loop, getattr(solver, "max_substep", None)) if loop.pwm_coast else None
+        solver = Exact() if disturbance.affine is not None else Stiff()
+    solver.check(disturbance)
+    hyb = hybrid_for(plant, loop.friction, sensor_lag, solver.max_substep)
+    coast = Coast(hyb, plant, loop, solver.max_substep) if loop.pwm_coast else None
     n_expm0 = hyb.n_expm
-    record = output_dt is not None
-    run = Run(hyb, dist, record=record)
-    n, na, N = hyb.n, hyb.na, hyb.N
     K = int(np.floor(t_final / T + 1e-9))
+    run = Run(hyb, disturbance, record=output_dt is not None, t_end=K * T)
+    n, N = hyb.n, hyb.N
 
     z = np.zeros(N)
     if x0 is not None:
@@ -121,9 +104,9 @@ def simulate(
     if sensor_lag:
         z[n] = hyb.C @ z[:n]
     z[hyb.i1] = 1.0
-    z[hyb.iD], z[hyb.id1] = affine(0.0) if affine is not None else (dist(0.0), 0.0)
+    z[hyb.iD], z[hyb.id1] = disturbance.at(0.0)
     key0 = hyb.resolve(z)
-    run._log(tuple(1 for _ in key0), key0, 0.0)
+    run.log(tuple(1 for _ in key0), key0, 0.0)  # counts the elements stuck at the start
     run.events.clear()
     run.n_events = 0
     run.n_contact = 0
@@ -133,7 +116,6 @@ def simulate(
     # intervals in one sample: [0, d) with the old command, [d, T) with the new one
     offsets = [0.0, d_cmp] if d_cmp > 0 else [0.0]
     lengths = [d_cmp, T - d_cmp] if d_cmp > 0 else [T]
-    brk = sorted(b for b in breaks if 0.0 < b < K * T)
 
     Cz = np.concatenate([hyb.C, np.zeros(N - n)])
     ts = np.arange(K + 1) * T
@@ -146,27 +128,12 @@ def simulate(
     r_list = rs.tolist()  # plain floats for the controller's arithmetic (same bits, less overhead)
     cstate = None
     u_prev = 0.0
-    exact = isinstance(solver, Exact)
     # the chain at rest at 0 before the first sample
     start = Start(K + 1, None, 0.0, T)
     measure = Pipe(loop, ("sample",), SCALAR, start)
     command = Pipe(loop, ("command", "amplifier"), SCALAR, start)
     measured, commanded = bool(measure), bool(command)
-
-    def advance(z, mode, ta, L):
-        # split at disturbance breakpoints (where the affine piece changes)
-        tb = ta + L
-        cuts = [b for b in brk if ta < b < tb - 1e-12]
-        for c in cuts + [tb]:
-            if exact:
-                z, mode = run.advance_exact(z, mode, ta, c - ta, check=False)
-            else:
-                z, mode = run.advance_stiff(z, mode, ta, c - ta, solver)
-            if c != tb:
-                z[hyb.iD], z[hyb.id1] = affine(c) if affine is not None else (dist(c), 0.0)
-                mode = run.check_inputs(z, mode, c)
-            ta = c
-        return z, mode
+    interval = solver.interval
 
     for k in range(K + 1):
         tk = k * T
@@ -191,14 +158,7 @@ def simulate(
                 h = coast.hybrid(z[hyb.iu])
                 if h is not run.h:
                     run.h, mode = h, h.mode(mode.key)
-            if not exact:
-                z[hyb.iD] = dist(tk + off)
-            if brk or not exact or record:
-                if mode.stuck or record:
-                    mode = run.check_inputs(z, mode, tk + off)
-                z, mode = advance(z, mode, tk + off, L)
-            else:
-                z, mode = run.advance_exact(z, mode, tk + off, L)
+            z, mode = interval(run, z, mode, tk + off, L)
         u_prev = u
 
     if output_dt is None:
@@ -212,39 +172,14 @@ def simulate(
         stuck_out = np.zeros((t_out.size, len(hyb.elements)), bool)
         cache: dict = {}
         for j, (tt, ip) in enumerate(zip(t_out, idx, strict=True)):
-            t_p, z_p, key, h_p = run.pieces[max(ip, 0)]
-            dt = tt - t_p
-            m = h_p.mode(key)
-            if exact and dt == 0.0:
-                zt = z_p
-            elif exact:
-                ck = (id(h_p), key, round(dt, 12))
-                E = cache.get(ck)
-                if E is None:
-                    E = cache[ck] = expm_small(m.M * dt)
-                zt = E @ z_p
-            else:
-                from scipy.integrate import solve_ivp
-
-                zt = z_p.copy()
-                if dt > 0:
-                    sol = solve_ivp(
-                        lambda s, x, m=m, u=z_p[hyb.iu]: (
-                            m.M[:na, :na] @ x + m.M[:na, na:] @ np.array([u, dist(s), 0.0, 1.0])
-                        ),
-                        (t_p, tt),
-                        z_p[:na],
-                        method=solver.method,
-                        rtol=solver.rtol,
-                        atol=solver.atol,
-                    )
-                    zt[:na] = sol.y[:, -1]
+            piece = run.pieces[max(ip, 0)]
+            zt = solver.state_at(run, piece, tt, cache)
             x_out[j] = zt[:n]
-            u_out[j] = z_p[hyb.iu]
-            stuck_out[j] = [s == 0 for s in key[: hyb.nf]]
+            u_out[j] = piece[1][hyb.iu]
+            stuck_out[j] = [s == 0 for s in piece[2][: hyb.nf]]
         r_out = np.asarray(reference(t_out), float) * np.ones(t_out.size)
 
-    n_sub = hyb.grid(hyb.mode(key0), lengths[-1])[0] if exact else 0
+    n_sub = solver.substeps(hyb, hyb.mode(key0), lengths[-1])
     stats = SimulationStats(
         solver=solver.name,
         n_samples=K + 1,
