@@ -19,7 +19,7 @@ from typing import Literal
 
 import numpy as np
 
-from servosynth.plants.linear import LinearPlant, as_plant
+from servosynth.plants.linear import LinearPlant, as_plant, rest_state
 from servosynth.synthesis.delayed_output import (
     AugmentedLoop,
     DelayedOutputController,
@@ -42,19 +42,6 @@ __all__ = [
 ]
 
 InitialCondition = Literal["literal", "relaxed"]
-
-
-def rest_state(plant: LinearPlant, y: float = 1.0) -> np.ndarray:
-    """State at rest with output ``y``: ``A x + B u = 0``, ``C x = y`` (least-norm if not unique).
-
-    For the flexible joint this is the relaxed spring, ``x3 = x1 / Kp``.
-    """
-    n = plant.n_states
-    M = np.block([[plant.A, plant.B], [plant.C, np.zeros((1, plant.B.shape[1]))]])
-    rhs = np.zeros(n + 1)
-    rhs[n] = y
-    sol = np.linalg.lstsq(M, rhs, rcond=None)[0]
-    return sol[:n]
 
 
 def default_max_spectral_radius(T: float, settling_time: float | None) -> tuple[float, str]:

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from servosynth.plants.linear import LinearPlant
+from servosynth.plants.linear import LinearPlant, rest_state
 from servosynth.verification.references import Tabulated
 from servosynth.verification.sampled import LoopOptions, chain, simulate
 
@@ -82,87 +82,6 @@ def amplifier(loop: dict, u: np.ndarray) -> np.ndarray:
     """The chain after the log point (its ``amplifier`` stages) applied to a held command sequence (one
     value per sample), at rest at the first command."""
     return chain.apply_sequence(Model(None, loop).options(), ("amplifier",), u)
-
-
-def rest_state(plant: LinearPlant, y0: float, u0: float = 0.0, d: float = 0.0) -> np.ndarray:
-    """A state at rest with output ``y0`` under the held command ``u0`` and load torque ``d``.
-
-    First the regulating loop's linear equilibrium: ``A x + B u + E d = 0``, ``C x = y0`` for ``x``
-    and the holding command ``u``, kept when friction can absorb what ``u0`` differs from ``u``
-    by (a few counts of fed-back noise) without moving the state: a friction element holds that
-    torque where it enters. Otherwise the equations at rest with ``u0``,
-    ``A x + B u0 + E d + sum_i col_i f_i = 0`` and ``C x = y0``, solved for ``x`` and the friction
-    torques ``f_i`` that hold it, with the least friction (relative to each level) and, among
-    those, the least ``|x|``. With no friction to hold it the least-squares state is returned (the
-    replay then starts moving, as the record did).
-    """
-    A, B, C = plant.A, plant.B[:, 0], plant.C[0]
-    n = A.shape[0]
-    cols = [e.column for e in plant.friction]
-    levels = [max(e.level, 1e-12) for e in plant.friction]
-    m = len(cols)
-    x = _linear_equilibrium(plant, y0, u0, d)
-    if x is not None:
-        for g in plant.gear_backlash:
-            x = _in_contact(plant, g, x)
-        x[np.abs(x) < 1e-15] = 0.0
-        return x
-    rhs = -B * u0 - (plant.E_disturbance * d if plant.E_disturbance is not None else 0.0)
-    M = np.zeros((n + 1, n + m))
-    M[:n, :n] = A
-    for j, c in enumerate(cols):
-        M[:n, n + j] = c
-    M[n, :n] = C
-    b = np.concatenate([rhs, [y0]])
-    scale = np.concatenate([np.full(n, 1e-6 * (1.0 + abs(y0))), 1.0 / np.asarray(levels)])
-    # hard equations weighted far above the preference for small friction and small states
-    W = 1e8 / (np.abs(M).max(axis=1, keepdims=True) + 1e-300)
-    lhs = np.vstack([W * M, np.diag(scale)])
-    sol = np.linalg.lstsq(lhs, np.concatenate([W[:, 0] * b, np.zeros(n + m)]), rcond=None)[0]
-    x = sol[:n]
-    for g in plant.gear_backlash:
-        x = _in_contact(plant, g, x)
-    x[np.abs(x) < 1e-15] = 0.0
-    return x
-
-
-def _linear_equilibrium(plant: LinearPlant, y0: float, u0: float, d: float) -> np.ndarray | None:
-    """``x`` of the linear equilibrium at ``y0`` under ``d`` when the friction elements can hold the
-    torque of the held command's difference ``u0 - u_eq`` at that state (each within its level),
-    else None."""
-    A, B, C = plant.A, plant.B[:, 0], plant.C[0]
-    n = A.shape[0]
-    E = plant.E_disturbance if plant.E_disturbance is not None else np.zeros(n)
-    M = np.zeros((n + 1, n + 1))
-    M[:n, :n], M[:n, n], M[n, :n] = A, B, C
-    b = np.concatenate([-E * d, [y0]])
-    sol, *_ = np.linalg.lstsq(M, b, rcond=None)
-    if np.abs(M @ sol - b).max() > 1e-9 * (np.abs(b).max() + np.abs(M).max() * np.abs(sol).max() + 1e-300):
-        return None
-    x, du = sol[:n], u0 - float(sol[n])
-    if du == 0.0:
-        return x
-    if not plant.friction:
-        return None
-    # friction torques f with sum_i col_i f_i = -B du, the least relative to the levels
-    F = np.array([e.column for e in plant.friction]).T
-    lev = np.array([max(e.level, 1e-300) for e in plant.friction])
-    f, *_ = np.linalg.lstsq(F * lev, -B * du, rcond=None)
-    if np.abs(F @ (f * lev) + B * du).max() > 1e-9 * np.abs(B * du).max() or np.abs(f).max() > 1.0:
-        return None
-    return x
-
-
-def _in_contact(plant: LinearPlant, g, x: np.ndarray) -> np.ndarray:
-    """The rest state ``x`` of the linear spring with the teeth of a gear play ``g`` in contact on the
-    side the spring torque pushes (the same torque, the deflection moved by ``width/2``); with no
-    spring torque the teeth sit centred in the play."""
-    delta = float(np.asarray(g.deflection) @ x)
-    if not g.width > 0 or abs(g.stiffness * delta) <= 1e-12 * g.stiffness * g.width:
-        return x
-    A_gap = plant.A - np.outer(g.torque_column(), g.deflection)
-    v = np.linalg.svd(np.vstack([A_gap, plant.C]))[2][-1]  # moves the deflection, no force, not y
-    return x + np.sign(delta) * 0.5 * g.width * v / float(np.asarray(g.deflection) @ v)
 
 
 def lag(t: np.ndarray, y: np.ndarray, tau: float) -> np.ndarray:

@@ -16,6 +16,7 @@ import pytest
 
 from benchrigs import joint as br
 from servosynth import methods
+from servosynth.plants.linear import rest_state
 from servosynth.plants.parameters import Role
 from servosynth.spec import load_spec
 from servosynth.verification.discrepancy import Model, check_record, diagnose, from_arrays
@@ -23,7 +24,7 @@ from servosynth.verification.discrepancy.command import command_log, lattice_ste
 from servosynth.verification.discrepancy.data import DataError
 from servosynth.verification.discrepancy.effects import MODULES, Context, all_candidates, apply_all
 from servosynth.verification.discrepancy.fit import Scale, effective_n, significant
-from servosynth.verification.discrepancy.model import amplifier, plant_replay, rest_state
+from servosynth.verification.discrepancy.model import amplifier, plant_replay
 from servosynth.verification.discrepancy.workflow import model_from_spec
 
 KIM_TF = 12.0  # s: two reference steps, enough for every case (the README table uses 20 s)
