@@ -1,14 +1,19 @@
-"""Adding a plant or a method is one class and one registration line: a toy pair runs every command.
+"""Adding a plant or a method is one class and one registration line, a loop-side effect its chain stage
+and its discrepancy candidate, a parameter effect its candidate: toys of each run every command.
 
 The toy plant is a first-order speed loop (a motor with a time constant and Coulomb friction), the toy
 method a sampled proportional-integral law whose gains place the closed-loop pole. Neither is known to
-the command line, the report or the sweep; they work because those only ask the objects.
+the command line, the report or the sweep; they work because those only ask the objects. The toy loop
+effect is an amplifier slew-rate limit (a stage after the log point, and the candidate that fits it),
+the toy parameter effect a time constant other than the spec's (a look-alike of the bundled time_scale,
+ranked before it); diagnose names each on a record made by an independent closed form of the toy loop.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import types
 from dataclasses import dataclass
 from typing import Literal
 
@@ -25,6 +30,10 @@ from servosynth.plants import FrictionElement, LinearPlant
 from servosynth.plants.parameters import Parameter, Role
 from servosynth.results import DesignResult, Outcome, Requirement, VerificationResult
 from servosynth.spec_base import StrictModel
+from servosynth.verification.discrepancy import effects
+from servosynth.verification.discrepancy.effects import Candidate
+from servosynth.verification.discrepancy.effects.inertia_scale import scale_candidates
+from servosynth.verification.sampled import chain
 
 
 class ToyPlantSpec(PlantSpec):
@@ -232,3 +241,178 @@ def test_a_plant_without_build_fails_at_registration():
 
     with pytest.raises(TypeError, match=r"lacks build\(\)"):
         plant_specs.register_plant(NoBuild)
+
+
+# ---- a loop-side effect: its chain stage and its discrepancy candidate, nothing else
+
+
+def _slew(ops, x, state, k):
+    step, out = state  # the largest change in one sample, the limiter's output
+    out = ops.minimum(ops.maximum(x, out - step), out + step)
+    return out, (step, out)
+
+
+SLEW = chain.Stage(
+    "slew-rate limit",
+    "amplifier",
+    (
+        chain.Param(
+            "slew_rate",
+            float | None,
+            None,
+            "input units/s",
+            "amplifier slew-rate limit |du/dt|, input units/s",
+            lower=0,
+            strict=True,
+        ),
+    ),
+    step=_slew,
+    start=lambda v, s: (v[0] * s.T, s.rest),
+    stateful=True,
+)
+
+
+def _slew_candidates(ctx):
+    hi = 2.0 * ctx.u_peak / ctx.T  # a limit above it never acts
+    nominal = ctx.model.loop.get("slew_rate")
+    return [
+        Candidate(
+            "slew_rate",
+            "slew_rate",
+            "input units/s",
+            (hi / 2000.0, hi),
+            hi if nominal is None else float(nominal),
+            "amplifier",
+            loop_key="slew_rate",
+            none_at=hi if nominal is None else None,
+            scale="log",
+            convex=False,
+        )
+    ]
+
+
+SLEW_EFFECT = types.SimpleNamespace(NAME="slew_rate", candidates=_slew_candidates)
+
+# ---- a parameter effect: its candidate
+
+
+def _time_constant_candidates(ctx):
+    # a scale of each TIME_SCALE parameter, as the bundled time_scale, but ranked a more common cause
+    return scale_candidates(ctx, "time_constant", Role.TIME_SCALE, "time constant", 3)
+
+
+TIME_CONSTANT = types.SimpleNamespace(NAME="time_constant", candidates=_time_constant_candidates)
+
+
+@pytest.fixture
+def effects_at_run_time(toys):
+    chain.register(SLEW)
+    effects.register(SLEW_EFFECT)
+    effects.register(TIME_CONSTANT)
+    spec.registry_changed()
+    yield
+    chain.unregister(SLEW.name)
+    effects.unregister(SLEW_EFFECT.NAME)
+    effects.unregister(TIME_CONSTANT.NAME)
+    spec.registry_changed()
+
+
+def _closed_form_record(path, *, tau=0.2, gain=3.0, slew=None, T=0.01, seconds=6.0, sigma=2e-4):
+    """The toy loop in closed form, written as a bench records it (t, y, r and the logged command u):
+    the exact ZOH of ``tau w' = -w + gain u`` (no friction), the PI law of the synthesised gains on
+    the noisy sample, and the applied command limited to ``slew`` per second after the log point."""
+    Kp, Ki = _toy_gains(T, 0.2, 3.0)
+    a = math.exp(-T / tau)
+    K = int(round(seconds / T))
+    rng = np.random.default_rng(5)
+    w, xi, applied = 0.0, 0.0, 0.0
+    rows = []
+    for k in range(K):
+        t = k * T
+        r = 0.0 if t < 0.5 else (1.0 if int((t - 0.5) / 1.0) % 2 == 0 else -0.6)
+        y = w + sigma * rng.standard_normal()
+        e = r - y
+        u = Kp * e + Ki * xi
+        xi += T * e
+        applied = u if slew is None else min(max(u, applied - slew * T), applied + slew * T)
+        rows.append((t, y, r, u))
+        w = a * w + (1 - a) * gain * applied
+    path.write_text("t,y,r,u\n" + "".join(f"{t!r},{y!r},{r!r},{u!r}\n" for t, y, r, u in rows))
+    return path
+
+
+def _toy_gains(T, tau, gain, pole=0.9):
+    a = math.exp(-T / tau)
+    Kp = (a - pole) / (gain * (1 - a))
+    return Kp, 0.2 * Kp / tau
+
+
+def test_a_loop_effect_and_a_parameter_effect_registered_at_run_time_run_every_command(
+    effects_at_run_time, tmp_path, capsys
+):
+    plain = _spec(tmp_path, plant={"model": "toy_speed_loop", "friction": 0.0})
+    slewed = tmp_path / "slewed.yaml"
+    slewed.write_text(
+        yaml.safe_dump({**yaml.safe_load(plain.read_text()), "verification": {"slew_rate": 2.0}})
+    )
+    # check: the stage's field is a field of the spec's section, with its declared bound
+    assert cli.main(["check", str(slewed)]) == 0
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({**yaml.safe_load(plain.read_text()), "verification": {"slew_rate": -1}}))
+    assert cli.main(["check", str(bad)]) == 2
+    assert "verification.slew_rate" in capsys.readouterr().err
+    g = {s: tmp_path / f"{s.stem}.json" for s in (plain, slewed)}
+    for s in (plain, slewed):
+        assert cli.main(["synth", str(s), "--out", str(g[s])]) == 0
+    gains = json.loads(g[slewed].read_text())["gains"]
+    assert (gains["Kp"], gains["Ki"]) == pytest.approx(_toy_gains(0.01, 0.2, 3.0), rel=1e-12)
+
+    # the simulated response: the applied command moves at most slew_rate T per sample, and is the
+    # limiter's recursion on the controller's command
+    loaded = spec.load_spec(slewed)
+    sol = ToyPI()._run(loaded, gains)
+    expect, out = [], 0.0
+    for u in sol.u_command.tolist():
+        out = min(max(u, out - 2.0 * 0.01), out + 2.0 * 0.01)
+        expect.append(out)
+    np.testing.assert_allclose(sol.u, expect, rtol=0, atol=1e-15)
+    assert np.abs(np.diff(sol.u)).max() <= 2.0 * 0.01 * (1 + 1e-12)
+    assert not np.allclose(sol.u, sol.u_command)
+
+    # verify and sweep read it from the spec: the responses differ from the plain spec's
+    finals = []
+    for s in (plain, slewed):
+        assert cli.main(["verify", str(s), "--gains", str(g[s])]) == 0
+        finals.append(capsys.readouterr().out)
+        sw = tmp_path / f"{s.stem}.parquet"
+        argv = ["sweep", str(s), "--gains", str(g[s]), "--vary", "plant.tau=0.15:0.25:2", "--workers", "1"]
+        assert cli.main([*argv, "--out", str(sw)]) == 0
+    assert finals[0] != finals[1]
+    import pandas as pd
+
+    a, b = pd.read_parquet(tmp_path / "toy.parquet"), pd.read_parquet(tmp_path / "slewed.parquet")
+    cols = ["steady_state_error", "peak_effort"]
+    assert len(a) == len(b) == 2 and not np.allclose(a[cols].to_numpy(), b[cols].to_numpy())
+    rep = tmp_path / "r.html"
+    assert (
+        cli.main(["report", str(slewed), "--gains", str(g[slewed]), "--out", str(rep), "--workers", "1"]) == 0
+    )
+
+    # diagnose names each effect on a record of the closed-form loop made with it
+    cases = {
+        "slew_rate": (_closed_form_record(tmp_path / "slew.csv", slew=2.0), 2.0),
+        "time_constant": (_closed_form_record(tmp_path / "tau.csv", tau=0.28), 0.28 / 0.2),
+    }
+    for name, (record, value) in cases.items():
+        out, upd = tmp_path / f"{name}.json", tmp_path / f"{name}.yaml"
+        argv = ["diagnose", str(plain), "--gains", str(g[plain]), "--data", str(record), "--out", str(out)]
+        assert cli.main([*argv, "--updated-spec", str(upd)]) == 0, capsys.readouterr().err
+        d = json.loads(out.read_text())
+        named = {m["name"]: m for m in d["missing_effects"]}
+        assert set(named) == {name}, d["verdict"]
+        assert list(named[name]["parameters"].values()) == [pytest.approx(value, rel=0.02)]
+        if name == "time_constant":  # the bundled time_scale fits the same: a look-alike, ranked after it
+            (amb,) = d["ambiguous"]
+            assert [e.split("[")[0] for e in amb["effects"]] == ["time_constant", "time_scale"]
+    # the updated spec states the fitted slew limit in its verification section
+    assert spec.load_spec(tmp_path / "slew_rate.yaml").verification.slew_rate == pytest.approx(2.0, rel=0.05)

@@ -78,10 +78,10 @@ class Model:
         return LoopOptions.from_mapping({k: v for k, v in {**self.loop, **over}.items() if k in names})
 
 
-def amplifier(loop: dict, u: np.ndarray) -> np.ndarray:
+def amplifier(loop: dict, u: np.ndarray, T: float) -> np.ndarray:
     """The chain after the log point (its ``amplifier`` stages) applied to a held command sequence (one
-    value per sample), at rest at the first command."""
-    return chain.apply_sequence(Model(None, loop).options(), ("amplifier",), u)
+    value per sample of ``T`` s), at rest at the first command."""
+    return chain.apply_sequence(Model(None, loop).options(), ("amplifier",), u, T)
 
 
 def lag(t: np.ndarray, y: np.ndarray, tau: float) -> np.ndarray:
@@ -130,7 +130,7 @@ def plant_replay(model: Model, held: np.ndarray, T: float, t_cmp: np.ndarray, y0
     """The plant alone driven by the logged command ``held`` (one value per sample, before the
     amplifier), output at ``t_cmp`` (s from the record start; the sensor filter included)."""
     K = held.size - 1
-    applied = amplifier(model.loop, held)
+    applied = amplifier(model.loop, held, T)
     plant = model.build()
     d = float(model.loop.get("disturbance") or 0.0)
     # the measurement chain is not replayed (the sensor lag is applied to the output below), the

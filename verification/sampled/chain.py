@@ -16,6 +16,10 @@ implemented by the simulator; they are declared here so that their fields are ge
 
 :class:`~servosynth.verification.sampled.options.LoopOptions` (the simulator's options) and the spec's
 ``verification`` section are generated from :func:`stages`; :func:`register` adds a stage at run time.
+A new loop-side effect is one stage declared here (or registered) and, for a diagnosis to fit it, its
+candidate: one module of :mod:`servosynth.verification.discrepancy.effects`. A stage at the ``sample``
+point is replayed by the closed-loop replay only (the plant replay compares the record's output as it
+is); one at the ``amplifier`` point by both.
 """
 
 from __future__ import annotations

@@ -198,9 +198,9 @@ def test_rest_state_holds_the_load_torque_without_friction():
 def test_amplifier_chain_order():
     u = np.array([0.0, 0.5, 1.0, 0.2, -1.0])
     loop = {"command_offset": 0.1, "dead_zone": 0.3, "saturation": 0.5}
-    np.testing.assert_allclose(amplifier(loop, u), [0.0, 0.3, 0.5, 0.0, -0.5], atol=1e-15)
+    np.testing.assert_allclose(amplifier(loop, u, 0.05), [0.0, 0.3, 0.5, 0.0, -0.5], atol=1e-15)
     np.testing.assert_allclose(
-        amplifier({"backlash": 0.4}, np.array([0.0, 0.3, 0.1, -0.3])), [0, 0.1, 0.1, -0.1]
+        amplifier({"backlash": 0.4}, np.array([0.0, 0.3, 0.1, -0.3]), 0.05), [0, 0.1, 0.1, -0.1]
     )
 
 
