@@ -446,6 +446,7 @@ _BUNDLED = (
 )
 
 _STAGES: list[Stage] = list(_BUNDLED)
+_PARAMS: tuple[Param, ...] | None = None
 _listeners: list[Callable[[], None]] = []
 
 
@@ -456,7 +457,10 @@ def stages(at: tuple[str, ...] | None = None) -> tuple[Stage, ...]:
 
 def params() -> tuple[Param, ...]:
     """Every field of the chain, in signal order."""
-    return tuple(p for s in _STAGES for p in s.params)
+    global _PARAMS
+    if _PARAMS is None:
+        _PARAMS = tuple(p for s in _STAGES for p in s.params)
+    return _PARAMS
 
 
 def bundled() -> tuple[Stage, ...]:
@@ -498,6 +502,8 @@ def on_change(fn: Callable[[], None]) -> None:
 
 
 def _changed() -> None:
+    global _PARAMS
+    _PARAMS = None
     for fn in _listeners:
         fn()
 

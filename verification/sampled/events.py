@@ -266,10 +266,15 @@ def violations(lam, sacc, free, levels, scale):
     return (held + slid).sum(axis=-1)
 
 
+def consistent(viol):
+    """Violations within round-off (``1e-12``) of a consistent mode."""
+    return viol <= 1e-12
+
+
 def pick(viol, allowed=None):
-    """Per run, the first candidate whose violation is within round-off (``1e-12``) of consistent, else
-    the least violating one; ``allowed`` masks candidates out."""
-    good = viol <= 1e-12
+    """Per run, the first :func:`consistent` candidate, else the least violating one; ``allowed`` masks
+    candidates out."""
+    good = consistent(viol)
     if allowed is not None:
         good &= allowed
     first = good.argmax(axis=-1)

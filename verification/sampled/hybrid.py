@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from servosynth.plants.linear import LinearPlant
-from servosynth.verification.sampled.events import pick, violations
+from servosynth.verification.sampled.events import consistent, violations
 from servosynth.verification.sampled.expm import expm_small, taylor_stack
 
 
@@ -32,6 +32,7 @@ class Mode:
     stuck_mask: np.ndarray
     stuck_levels: np.ndarray
     stuck_vidx: np.ndarray  # velocity indices of the stuck elements
+    LM: np.ndarray  # (2 n_friction, N): holding torque and signed acceleration rows per element
     ev_to: tuple = ()  # per event row: the contact state it switches to (None: a friction event)
     grids: dict = field(default_factory=dict)
     taylors: dict = field(default_factory=dict)
@@ -84,7 +85,10 @@ class Hybrid:
         self.C = C[0]
         self.lag = sensor_lag
         self._modes: dict[tuple[int, ...], Mode] = {}
-        self._cands: dict[tuple, list] = {}  # candidate modes per option pattern, fewest sliding first
+        # candidate modes per option pattern, grouped by how many slide (fewest first), and their
+        # Mode.LM rows stacked per group
+        self._cands: dict[tuple, list] = {}
+        self._stacks: dict[tuple, np.ndarray] = {}
         if max_substep:
             self.h_max = max_substep
         else:
@@ -157,6 +161,13 @@ class Hybrid:
                 to.append(0 if s else sg)
         Phi = np.array(rows).reshape(len(rows), N)
         mask = np.array([s == 0 for s in key_f], bool)
+        # holding torques (stuck) and accelerations times the direction of sliding, per element
+        LM = np.zeros((2, nf, N))
+        for j, i in enumerate(stuck):
+            LM[0, i] = Lam[j]
+        for i, s in enumerate(key_f):
+            if s:
+                LM[1, i] = s * M[self.vidx[i]]
         return Mode(
             key,
             M,
@@ -169,6 +180,7 @@ class Hybrid:
             mask,
             self.levels[list(stuck)],
             self.vidx[list(stuck)],
+            LM.reshape(2 * nf, N),
             tuple(to),
         )
 
@@ -231,31 +243,28 @@ class Hybrid:
             else:
                 opts.append((1 if v > 0 else -1,))
         ck = (tuple(opts), contact)
-        cands = self._cands.get(ck)
-        if cands is None:
-            cands = self._cands[ck] = self._candidates(opts, contact)
-        keys, LM = cands
-        if len(keys) == 1:
-            return keys[0]
-        la = (LM @ z).reshape(len(keys), 2, self.nf)
-        viol = violations(la[:, 0], la[:, 1], z[self.vidx] == 0.0, self.levels, self.scale)
-        return keys[int(pick(viol))]
-
-    def _candidates(self, opts, contact):
-        """The candidate modes of an option pattern, fewest sliding elements first, with their holding
-        torques and friction-velocity accelerations (times the direction of sliding) stacked: rows
-        ``(mode, torque or acceleration, element)``, zero where the element slides or is stuck."""
-        keys = [k + contact for k in sorted(itertools.product(*opts), key=lambda k: sum(1 for s in k if s))]
-        nf, N = self.nf, self.N
-        LM = np.zeros((len(keys), 2, nf, N))
-        for q, key in enumerate(keys):
-            m = self.mode(key)
-            for j, i in enumerate(m.stuck):
-                LM[q, 0, i] = m.Lam[j]
-            for i, s in enumerate(key[:nf]):
-                if s:
-                    LM[q, 1, i] = s * m.M[self.vidx[i]]
-        return keys, LM.reshape(-1, N)
+        groups = self._cands.get(ck)
+        if groups is None:
+            keys = sorted(itertools.product(*opts), key=lambda k: sum(1 for s in k if s))
+            by = itertools.groupby(keys, key=lambda k: sum(1 for s in k if s))
+            groups = self._cands[ck] = [[k + contact for k in g] for _, g in by]
+        if len(groups) == 1 and len(groups[0]) == 1:
+            return groups[0][0]
+        # group by group (fewest sliding first): the modes of later groups need not be built
+        free = z[self.vidx] == 0.0
+        seen, viols = [], []
+        for g, keys in enumerate(groups):
+            LM = self._stacks.get((ck, g))
+            if LM is None:
+                LM = self._stacks[ck, g] = np.vstack([self.mode(k).LM for k in keys])
+            la = (LM @ z).reshape(len(keys), 2, self.nf)
+            viol = violations(la[:, 0], la[:, 1], free, self.levels, self.scale)
+            ok = consistent(viol)
+            if ok.any():
+                return keys[int(ok.argmax())]
+            seen += keys
+            viols.append(viol)
+        return seen[int(np.concatenate(viols).argmin())]  # none consistent: the least violating
 
 
 _HYBRID_CACHE: dict[tuple, tuple] = {}

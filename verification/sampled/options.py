@@ -11,16 +11,17 @@ class LoopOptions:
     """The signal chain around the digital controller: what a bench has between the sampler and the plant."""
 
     def __init__(self, **values):
-        known = {p.name: p for p in chain.params()}
-        unknown = [k for k in values if k not in known]
-        if unknown:
-            raise TypeError(f"LoopOptions() got an unexpected keyword argument {unknown[0]!r}")
-        for name, p in known.items():
-            object.__setattr__(self, name, values.get(name, p.default))
-        for p in known.values():
-            p.check(getattr(self, p.name))
-        for p in known.values():
-            if p.needs and getattr(self, p.name) and getattr(self, p.needs[0]) is None:
+        params = chain.params()
+        for p in params:
+            object.__setattr__(self, p.name, values.pop(p.name, p.default))
+        if values:
+            raise TypeError(f"LoopOptions() got an unexpected keyword argument {next(iter(values))!r}")
+        for p in params:
+            v = getattr(self, p.name)
+            if v is p.default:  # a default is valid
+                continue
+            p.check(v)
+            if p.needs and v and getattr(self, p.needs[0]) is None:
                 raise ValueError(f"LoopOptions.{p.name} needs {p.needs[0]} ({p.needs[1]})")
 
     def __setattr__(self, name, value):
