@@ -25,6 +25,7 @@ SIG = np.linspace(0.0, 1.0, 17)  # the scan's points in a substep
 SIG_POW = SIG[:, None] ** np.arange(121)
 EXPONENTS = np.arange(200.0)  # exponents and derivative factors of the Taylor polynomials
 _H = SIG[1]
+_STARTS, _ENDS = SIG[:-1], SIG[1:]  # of the scan's substeps
 # up to this many brackets are polished in plain floats (numpy calls cost more than their arithmetic)
 _FEW = 8
 
@@ -193,7 +194,7 @@ def earliest_roots(C: np.ndarray):
             has &= ~one
             by_one = np.flatnonzero(one).tolist()
     rr = np.flatnonzero(has)
-    sigma, row = np.ones(rr.size), np.zeros(rr.size, int)
+    sigma = row = np.empty(0)
     if rr.size:
         p = cp[rr].argmax(axis=1)
         pr, pj = np.nonzero(cross[rr, p])
@@ -201,12 +202,12 @@ def earliest_roots(C: np.ndarray):
         pa, pb = ga[run, pp, pj], gb[run, pp, pj]
         neg = pb < 0  # a value exactly 0 at the substep's end is the root
         if neg.all():
-            s = polish(C[run, :, pj], SIG[pp], SIG[pp + 1], pa, pb)
+            s = polish(C[run, :, pj], _STARTS[pp], _ENDS[pp], pa, pb)
         else:
-            s = SIG[pp + 1]
+            s = _ENDS[pp]
             if neg.any():
                 rn, pn, jn = run[neg], pp[neg], pj[neg]
-                s[neg] = polish(C[rn, :, jn], SIG[pn], SIG[pn + 1], pa[neg], pb[neg])
+                s[neg] = polish(C[rn, :, jn], _STARTS[pn], _ENDS[pn], pa[neg], pb[neg])
         if rr.size == pr.size:  # one crossing per run
             sigma, row = s, pj
         else:
