@@ -18,6 +18,7 @@ from servosynth.spec_base import (
     StrictModel,
     VerificationSpec,
     key_path,
+    verification_section,
 )
 
 
@@ -61,7 +62,7 @@ class _SpecBase(StrictModel):
         v = self.verification
         if v.pwm_coast:
             from servosynth.plants.linear import LinearPlant
-            from servosynth.verification.simulate import pwm_coast_state
+            from servosynth.verification.sampled import pwm_coast_state
 
             plant = self.plant.build()
             if isinstance(plant, LinearPlant):
@@ -111,12 +112,14 @@ def spec_model():
         papers = tuple(dict.fromkeys(m.Paper for m in methods.methods().values() if m.Paper is not None))
         # the schema shows every method's Paper; the whole-spec check validates against the method's own
         paper_type = SkipValidation[Union[papers + (type(None),)]] if papers else Any  # noqa: UP007
+        section = verification_section()  # with the fields of any chain stage registered at run time
         _MODEL = create_model(
             "Spec",
             __base__=_SpecBase,
             plant=(union(plants, "model"), Field(description="plant model and its parameters")),
             method=(union(method_specs, "kind"), Field(description="design method and its weights")),
             paper=(paper_type, Field(None, description=_paper_description())),
+            verification=(section, Field(default_factory=section)),
         )
     return _MODEL
 
@@ -338,7 +341,7 @@ def spec_warnings(spec) -> list[str]:
             "describing-function prediction take the current as continuous"
         )
     elif v.pwm_supply is not None:
-        from servosynth.verification.simulate import pwm_coast_state
+        from servosynth.verification.sampled import pwm_coast_state
 
         try:
             pwm_coast_state(plant)

@@ -19,7 +19,7 @@ from typing import Literal
 
 import numpy as np
 
-from servosynth.plants.linear import LinearPlant, as_plant
+from servosynth.plants.linear import LinearPlant, as_plant, rest_state
 from servosynth.synthesis.delayed_output import (
     AugmentedLoop,
     DelayedOutputController,
@@ -31,23 +31,9 @@ from servosynth.synthesis.nlp import GainNLP
 from servosynth.synthesis.spectral_radius import DiscBlock, disc_constraints
 from servosynth.synthesis.starts import stabilizing_starts
 
-__all__ = ["DelayedOutputProblem", "DelayedOutputResult", "InitialCondition", "relaxed_state"]
+__all__ = ["DelayedOutputProblem", "DelayedOutputResult", "InitialCondition"]
 
 InitialCondition = Literal["literal", "relaxed"]
-
-
-def relaxed_state(plant: LinearPlant, y: float = 1.0) -> np.ndarray:
-    """Plant state at rest with output ``y`` and no input, the ``"relaxed"`` initial condition:
-    ``A x + B u = 0``, ``C x = y`` (least-norm if not unique).
-
-    For the flexible joint this is the relaxed spring, ``x3 = x1 / Kp``.
-    """
-    n = plant.n_states
-    M = np.block([[plant.A, plant.B], [plant.C, np.zeros((1, plant.B.shape[1]))]])
-    rhs = np.zeros(n + 1)
-    rhs[n] = y
-    sol = np.linalg.lstsq(M, rhs, rcond=None)[0]
-    return sol[:n]
 
 
 @dataclass(frozen=True)
@@ -91,7 +77,8 @@ class DelayedOutputProblem:
         Weight on ``u^2``.
     initial_condition : {"literal", "relaxed"}
         ``"literal"``: eq (9), y = 1 and every other state 0 (spring stretched), delay line at 1.
-        ``"relaxed"``: the plant at rest with y = 1 (:func:`relaxed_state`), delay line at 1.
+        ``"relaxed"``: the plant at rest with y = 1 (:func:`~servosynth.plants.linear.rest_state`),
+        delay line at 1.
     max_spectral_radius : float
         Closed-loop spectral radius bound, in (0, 1).
     """
@@ -124,7 +111,7 @@ class DelayedOutputProblem:
             x0 = np.zeros(n)
             x0[int(np.argmax(np.abs(self.plant.C.ravel())))] = 1.0 / self.plant.C.ravel().max()
         else:
-            x0 = relaxed_state(self.plant, 1.0)
+            x0 = rest_state(self.plant, 1.0)
         return np.concatenate([x0, np.zeros(m), np.full(s.buffer_length, 1.0)])
 
     def weights(self, loop: AugmentedLoop) -> np.ndarray:

@@ -131,7 +131,7 @@ def paper_evaluation(spec, prob, gains: dict[str, float]) -> PaperEvaluation:
 def simulate_loop(spec, controller, reference, *, plant=None, **kw):
     """The spec's nonlinear sampled-data loop (its verification section's signal chain), on ``plant``
     (default the spec's own)."""
-    from servosynth.verification.simulate import simulate
+    from servosynth.verification.sampled import simulate
 
     v = spec.verification
     loop = kw.pop("loop", v.loop_options())

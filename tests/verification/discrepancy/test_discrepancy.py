@@ -16,6 +16,7 @@ import pytest
 
 from benchrigs import joint as br
 from servosynth import methods
+from servosynth.plants.linear import rest_state
 from servosynth.plants.parameters import Role
 from servosynth.spec import load_spec
 from servosynth.verification.discrepancy import Model, check_record, diagnose, from_arrays
@@ -23,7 +24,7 @@ from servosynth.verification.discrepancy.command import command_log, lattice_ste
 from servosynth.verification.discrepancy.data import DataError
 from servosynth.verification.discrepancy.effects import MODULES, Context, all_candidates, apply_all
 from servosynth.verification.discrepancy.fit import Scale, effective_n, significant
-from servosynth.verification.discrepancy.model import amplifier, plant_replay, rest_state
+from servosynth.verification.discrepancy.model import amplifier, plant_replay
 from servosynth.verification.discrepancy.workflow import model_from_spec
 
 KIM_TF = 12.0  # s: two reference steps, enough for every case (the README table uses 20 s)
@@ -197,9 +198,9 @@ def test_rest_state_holds_the_load_torque_without_friction():
 def test_amplifier_chain_order():
     u = np.array([0.0, 0.5, 1.0, 0.2, -1.0])
     loop = {"command_offset": 0.1, "dead_zone": 0.3, "saturation": 0.5}
-    np.testing.assert_allclose(amplifier(loop, u), [0.0, 0.3, 0.5, 0.0, -0.5], atol=1e-15)
+    np.testing.assert_allclose(amplifier(loop, u, 0.05), [0.0, 0.3, 0.5, 0.0, -0.5], atol=1e-15)
     np.testing.assert_allclose(
-        amplifier({"backlash": 0.4}, np.array([0.0, 0.3, 0.1, -0.3])), [0, 0.1, 0.1, -0.1]
+        amplifier({"backlash": 0.4}, np.array([0.0, 0.3, 0.1, -0.3]), 0.05), [0, 0.1, 0.1, -0.1]
     )
 
 

@@ -1,17 +1,15 @@
 """Lockstep simulation of one controller on many plants (Monte-Carlo and sweeps over plant parameters).
 
-:func:`simulate_batch` runs :func:`servosynth.verification.simulate.simulate` (``Exact`` solver) of many
-plants of one structure at once. Every friction mode of every plant (``3**n_elements`` per plant) is built
-up front, all plants at once: generators, event rows, the substep exponential (the scalar code's
-scaling and squaring, on the whole stack) and its powers. Each sample, the scalar quick test clears most
-runs with one product per run and the rest of the sample is one more; the runs with a possible friction
-event in the sample (stick, breakaway, reversal) go together through the scalar code's steps,
-vectorised across runs: the substep grid test, the Taylor polynomials of the event functions over the
-flagged substep, their earliest root (17-point scan, then Newton in the bracket), the mode change (the
-consistent mode of the scalar ``resolve``, candidates in its order), and the rest of the substep and of
-the sample in the new mode. A run whose earliest candidate is a tangential dip (rare) takes that sample
-through the scalar event code. The events are therefore the scalar code's: the same sequence of modes,
-the same times to round-off.
+:func:`simulate_batch` runs :func:`~servosynth.verification.sampled.simulate` (``Exact`` solver) of many
+plants of one structure at once. Every friction mode of every plant is built up front
+(:class:`~.batch_modes.BatchModes`). Each sample, the quick test clears most runs with one product per
+run and the rest of the sample is one more; the runs with a possible friction event in the sample
+(stick, breakaway, reversal) go together through the event kernel the scalar run uses
+(:mod:`.events`), vectorised across runs: the substep grid test, the Taylor polynomials of the event
+functions over the flagged substep, their earliest root, the consistent mode after the event
+(candidates in the scalar order), and the rest of the substep and of the sample in the new mode. The
+events are therefore the scalar run's: the same sequence of modes, the same times to round-off. A run
+whose event search in one substep takes too many steps takes that sample through the scalar code.
 
 What a sample costs is the number of numpy calls of these steps (a few hundred when some run has an
 event), nearly the same for 100 runs as for 1000: batch as many runs as fit.
@@ -19,298 +17,30 @@ event), nearly the same for 100 runs as for 1000: batch as many runs as fit.
 
 from __future__ import annotations
 
-import functools
-import itertools
 import time
 
 import numpy as np
 
 from servosynth.plants.linear import as_plant
-from servosynth.verification.simulate import (
-    _K,
-    _SIG,
-    _SIG_POW,
-    Exact,
-    FrictionEvent,
-    LoopOptions,
-    SimulationStats,
-    Solution,
-    _Hybrid,
-    _Run,
+from servosynth.verification.sampled.batch_modes import BatchModes
+from servosynth.verification.sampled.chain import ARRAY, Pipe, Start
+from servosynth.verification.sampled.events import (
+    EXPONENTS,
+    earliest_roots,
+    leaving_rows,
+    pick,
+    substep_flags,
+    violations,
 )
+from servosynth.verification.sampled.hybrid import Hybrid
+from servosynth.verification.sampled.options import LoopOptions
+from servosynth.verification.sampled.run import Disturbance, Run
+from servosynth.verification.sampled.simulate import simulate
+from servosynth.verification.sampled.solution import EVENT_KINDS, FrictionEvent, SimulationStats, Solution
+from servosynth.verification.sampled.strategies import Exact
 
-__all__ = ["simulate_batch"]
-
-_KINDS = ("stick", "breakaway", "reversal")
 # past this many event-search steps in one substep a run is handed to the scalar code (which stops Zeno runs)
 _MAX_STEPS = 200
-
-
-def expm_batch(A: np.ndarray) -> np.ndarray:
-    """:func:`~servosynth.verification.simulate.expm_small` of a stack ``A`` (..., n, n): the same
-    scaling, degree-18 Taylor series and squarings, matrix by matrix, computed for all at once."""
-    shape = A.shape
-    n = shape[-1]
-    A = A.reshape(-1, n, n)
-    nrm = np.abs(A).sum(axis=1).max(axis=1) if A.size else np.zeros(len(A))
-    with np.errstate(divide="ignore"):
-        s = np.where(nrm > 0.25, np.ceil(np.log2(nrm / 0.25)), 0.0).astype(int)
-    s = np.maximum(s, 0)
-    X = A / (2.0**s)[:, None, None]
-    eye = np.eye(n)
-    E = np.broadcast_to(eye, A.shape)
-    for k in range(18, 0, -1):
-        E = eye + (X @ E) / k
-    for j in range(int(s.max()) if s.size else 0):
-        sq = s > j
-        E[sq] = E[sq] @ E[sq]
-    return E.reshape(shape)
-
-
-def _taylor_terms(X: np.ndarray) -> int:
-    """How many terms of ``exp(X) = I + X + X^2/2! + ...`` :func:`~servosynth.verification.simulate.
-    _taylor_stack` sums for the hardest matrix of the stack ``X`` (B, n, n) (two terms in a row below
-    ``1e-17`` of the largest)."""
-    B, n = X.shape[0], X.shape[1]
-    term = np.broadcast_to(np.eye(n), X.shape)
-    peak, small = np.ones(B), np.zeros(B, int)
-    for k in range(1, 121):
-        term = term @ X / k
-        a = np.abs(term).sum(axis=1).max(axis=1)
-        peak = np.maximum(peak, a)
-        small = np.where(a <= 1e-17 * peak, small + 1, 0)
-        if np.all((small >= 2) | (a == 0.0)):
-            return k + 1
-    raise RuntimeError("Taylor series did not converge; lower max_substep")
-
-
-def _bracketed_roots(c, a, b, pa, pb):
-    """:func:`~servosynth.verification.simulate._bracketed_root` for many polynomials at once: rows of
-    ``c`` (ascending coefficients), brackets ``[a, b]`` with ``p(a) = pa > 0 > pb = p(b)``. Plain Newton
-    steps from the secant point first (a few suffice on these short brackets); a pair that does not
-    settle inside its bracket goes through the scalar routine's bracketed iteration."""
-    n, K = c.shape
-    CD = np.zeros((n, 2, K))  # the polynomial and its derivative
-    CD[:, 0] = c
-    CD[:, 1, :-1] = c[:, 1:] * _K[1:K]
-    x0 = a + pa * (b - a) / (pa - pb)
-    x = x0
-    X = np.ones((n, K))
-    for _ in range(6):
-        X[:, 1:] = x[:, None]
-        np.cumprod(X, axis=1, out=X)
-        pd = np.einsum("ijk,ik->ij", CD, X)
-        step = pd[:, 0] / np.where(pd[:, 1] != 0.0, pd[:, 1], np.inf)
-        x = x - step
-        if np.all(np.abs(step) <= 1e-16 + 2e-16 * np.abs(x)):
-            break
-    bad = ~((a < x) & (x < b) & (np.abs(step) <= 1e-16 + 2e-16 * np.abs(x)))
-    if bad.any():
-        x[bad] = _bracketed_newton(CD[bad], x0[bad], a[bad], b[bad])
-    return x
-
-
-def _bracketed_newton(CD, x, a, b):
-    """The scalar routine's iteration: Newton kept strictly inside the shrinking bracket."""
-    out = x.copy()
-    act = np.arange(x.size)
-    X = np.ones((x.size, CD.shape[2]))
-    for _ in range(200):
-        X[:, 1:] = x[:, None]
-        np.cumprod(X, axis=1, out=X)
-        pd = np.einsum("ijk,ik->ij", CD, X)
-        p, dp = pd[:, 0], pd[:, 1]
-        up = p > 0.0
-        a = np.where(up, x, a)
-        b = np.where(up, b, x)
-        mid = 0.5 * (a + b)
-        # a zero slope gives xn = x, now an end of the bracket: bisect
-        xn = x - p / np.where(dp != 0.0, dp, np.inf)
-        # strictly inside: an end of the bracket is already known not to be the root (and Newton
-        # steps that bounce between two ends a few ulp apart would not stop)
-        xn = np.where((a < xn) & (xn < b), xn, mid)
-        tol = 1e-16 + 2e-16 * np.abs(x)
-        zero = p == 0.0
-        stop = zero | (np.abs(xn - x) <= tol) | (b - a <= tol)
-        res = np.where(zero, x, xn)
-        if stop.all():
-            out[act] = res
-            return out
-        if stop.any():
-            out[act[stop]] = res[stop]
-            keep = ~stop
-            act, xn, a, b, CD, X = act[keep], xn[keep], a[keep], b[keep], CD[keep], X[keep]
-        x = xn
-    out[act] = x
-    return out
-
-
-def _earliest_roots(C: np.ndarray):
-    """:func:`~servosynth.verification.simulate._earliest_root` for a stack ``C`` (f, K, E) of event
-    polynomials. Returns ``(status, sigma, row)``: status 0 no root in (0, 1], 1 root ``sigma`` of
-    ``row``, 2 a tangential dip comes first (left to the scalar code)."""
-    f, K, _ = C.shape
-    P2 = _scan_matrix(K)
-    gd = P2 @ C  # values and slopes on the 17-point grid
-    n = _SIG.size
-    g, dg = gd[:, :n], gd[:, n:]
-    ga, gb, da, db = g[:, :-1], g[:, 1:], dg[:, :-1], dg[:, 1:]
-    pos = (ga > 0) & (gb > 0)
-    cross = (ga > 0) & (gb <= 0)
-    dip = pos & (da < 0) & (db > 0)
-    if dip.any():
-        h = _SIG[1]
-        dip &= np.minimum(ga + da * h, gb - db * h) < 0
-    n_int = n - 1
-    cp = cross.any(axis=2)
-    pc = np.where(cp.any(axis=1), cp.argmax(axis=1), n_int)
-    status = (pc < n_int).astype(int)
-    if dip.any():
-        dp = dip.any(axis=2)
-        pd = np.where(dp.any(axis=1), dp.argmax(axis=1), n_int)
-        status[(pd < n_int) & (pd <= pc)] = 2  # a dip no earlier crossing rules out
-    sigma, row = np.zeros(f), np.zeros(f, int)
-    rr = np.flatnonzero(status == 1)
-    if rr.size:
-        p = pc[rr]
-        pr, pj = np.nonzero(cross[rr, p, :])
-        run, pp = rr[pr], p[pr]
-        a, b = _SIG[pp], _SIG[pp + 1]
-        pa, pb = ga[run, pp, pj], gb[run, pp, pj]
-        s = b.copy()
-        neg = pb < 0
-        if neg.any():
-            s[neg] = _bracketed_roots(C[run[neg], :, pj[neg]], a[neg], b[neg], pa[neg], pb[neg])
-        S = np.full((rr.size, C.shape[2]), np.inf)
-        S[pr, pj] = s
-        j = S.argmin(axis=1)  # the earliest; on a tie the first row, as the scalar scan
-        sigma[rr], row[rr] = S[np.arange(rr.size), j], j
-    return status, sigma, row
-
-
-@functools.cache
-def _scan_matrix(K: int) -> np.ndarray:
-    """Values and slopes of a degree ``K - 1`` polynomial on the scalar scan's 17 points: (34, K)."""
-    P = _SIG_POW[:, :K]
-    D = np.zeros_like(P)
-    D[:, 1:] = P[:, : K - 1] * _K[1:K]
-    return np.vstack([P, D])
-
-
-class _Modes:
-    """Every friction mode of every plant of a batch, as stacked arrays indexed by ``plant * nk + mode``.
-
-    Modes are listed in the scalar ``resolve``'s candidate order (fewest sliding elements first), so the
-    first consistent candidate and the least violation pick the same mode. Event rows of a mode are the
-    scalar mode's (sliding velocities, then both holding-torque margins of each stuck element), padded to
-    ``2 n_elements`` with the constant state, which never reaches 0.
-    """
-
-    def __init__(self, hybs: list[_Hybrid], T: float, d0: float):
-        h0 = hybs[0]
-        R, N, na, ne = len(hybs), h0.N, h0.na, len(h0.elements)
-        i1 = h0.i1
-        vidx = h0.vidx
-        keys = sorted(itertools.product((0, 1, -1), repeat=ne), key=lambda k: sum(1 for s in k if s))
-        nk, E2 = len(keys), 2 * ne
-        kv = np.array(keys, int).reshape(nk, ne)
-        levels = np.array([h.levels for h in hybs]).reshape(R, ne)
-        cols = np.array([h.cols for h in hybs]).reshape(R, ne, na)
-        Fb = np.array([h.F_base for h in hybs])
-        M = np.zeros((R, nk, N, N))
-        Lam = np.zeros((R, nk, ne, N))
-        Phi = np.zeros((R, nk, E2, N))
-        Phi[..., i1] = 1.0
-        ev_elem = np.full((nk, E2), -1)
-        ev_force = np.zeros((nk, E2), bool)  # holding-torque row (breakaway) rather than velocity row
-        for q, key in enumerate(keys):
-            F = Fb.copy()
-            for i, s in enumerate(key):
-                if s:
-                    F[:, :, i1] -= s * levels[:, i, None] * cols[:, i]
-            stuck = [i for i, s in enumerate(key) if s == 0]
-            if stuck:
-                vs = vidx[stuck]
-                ES = cols[:, stuck].transpose(0, 2, 1)
-                Ls = -np.linalg.inv(ES[:, vs, :]) @ F[:, vs, :]
-                F = F + ES @ Ls
-                F[:, vs, :] = 0.0
-                Lam[:, q, stuck] = Ls
-            M[:, q, :na] = F
-            M[:, q, h0.iD, h0.id1] = 1.0
-            r = 0
-            for i, s in enumerate(key):
-                if s:
-                    Phi[:, q, r, :] = 0.0
-                    Phi[:, q, r, vidx[i]] = s
-                    ev_elem[q, r] = i
-                    r += 1
-            for j, i in enumerate(stuck):
-                for sg in (1.0, -1.0):
-                    row = -sg * Ls[:, j]
-                    row[:, i1] += levels[:, i]
-                    Phi[:, q, r] = row
-                    ev_elem[q, r], ev_force[q, r] = i, True
-                    r += 1
-        PhiM = Phi @ M
-        n_sub = np.array([max(1, int(np.ceil(T / h.h_max - 1e-9))) if ne else 1 for h in hybs])
-        hstep = T / n_sub
-        X = M * hstep[:, None, None, None]
-        Qn = R * nk
-        ET = np.ascontiguousarray(np.swapaxes(expm_batch(X).reshape(Qn, N, N), 1, 2))
-        # substep powers B_j = E B_(j-1) as the scalar grid builds them, transposed:
-        # B_j^T = B_(j-1)^T E^T (the same products)
-        nb = int(n_sub.max()) + 1
-        # (Qn, N, nb, N): B_j^T side by side, so z @ [B_0^T B_1^T ...] is one product per run
-        BT = np.empty((Qn, N, nb, N))
-        BT[:, :, 0] = np.eye(N)
-        BT[:, :, 1] = ET
-        for j in range(2, nb):
-            np.matmul(BT[:, :, j - 1], ET, out=BT[:, :, j])
-        self.Kt = _taylor_terms(X.reshape(Qn, N, N))
-        self.keys, self.kv, self.nk, self.ne, self.E2, self.N = keys, kv, nk, ne, E2, N
-        self.nb = nb
-        self.key_index = {k: i for i, k in enumerate(keys)}
-        self.stuckm = kv == 0
-        self.ev_elem, self.ev_force = ev_elem, ev_force
-        self.vidx = vidx
-        self.levels = levels
-        self.scale = np.abs(cols[:, np.arange(ne), vidx]) * levels + 1e-300
-        self.n_sub, self.hstep = n_sub, hstep
-        self.nx, self.iD, self.i1, self.d0 = h0.iu + 1, h0.iD, h0.i1, d0
-        # every product below is a row vector times a stacked matrix (z @ A.T): stored transposed
-        t = lambda A: np.ascontiguousarray(np.swapaxes(A, -1, -2))  # noqa: E731
-        self.BT, self.XT = BT, t(X.reshape(Qn, N, N))
-        self._quick = np.empty((Qn, self.nx, (3 * nb - 2) * E2))  # filled per mode on first use
-        self._quick_c = np.empty((Qn, (3 * nb - 2) * E2))
-        self._quick_done = np.zeros(Qn, bool)
-        self.PhiT = t(Phi.reshape(Qn, E2, N))
-        self.PhiMT = t(PhiM.reshape(Qn, E2, N))
-        self.PPT = np.concatenate([self.PhiT, self.PhiMT], axis=2)
-        self.absPhiT, self.absPhiMT = np.abs(self.PhiT), np.abs(self.PhiMT)
-        self.LamT = t(Lam.reshape(Qn, ne, N))
-        # holding torques and friction-velocity accelerations of every mode of a plant, for resolve
-        self.LMT = t(np.concatenate([Lam, M[:, :, vidx, :]], axis=1).reshape(R, 2 * nk * ne, N))
-
-    def quick_rows(self, q):
-        """The scalar quick test of modes ``q``, transposed (n_q, nx, rows), and its constant offset: event
-        values on the substep grid and both tangents of every substep, all > 0 => no event in the sample
-        (a plant with fewer substeps than the batch's most tests a little past its sample end)."""
-        new = np.unique(q[~self._quick_done[q]])
-        if new.size:
-            E2 = self.E2
-            h = self.hstep[new // self.nk][:, None, None]
-            PT, PMT = self.PhiT[new], self.PhiMT[new]
-            rows = np.concatenate([PT, PT + h * PMT, PT - h * PMT], axis=2)[:, None]
-            B = self.BT[new].transpose(0, 2, 1, 3) @ rows
-            B = B.transpose(0, 2, 1, 3)  # (n, N, nb, 3 E2): values, + tangents, - tangents
-            QT = np.concatenate(
-                [B[:, :, :, :E2], B[:, :, :-1, E2 : 2 * E2], B[:, :, 1:, 2 * E2 :]], axis=2
-            ).reshape(new.size, self.N, -1)
-            self._quick[new] = QT[:, : self.nx]
-            self._quick_c[new] = QT[:, self.iD] * self.d0 + QT[:, self.i1]
-            self._quick_done[new] = True
-        return self._quick[q], self._quick_c[q]
 
 
 def _rv(z, AT):
@@ -321,10 +51,10 @@ def _rv(z, AT):
 class _Lockstep:
     """The hybrid state of all runs (mode per run, event logs) and one sample's advance of all of them."""
 
-    def __init__(self, hybs: list[_Hybrid], T: float, d0: float):
+    def __init__(self, hybs: list[Hybrid], T: float, d0: float):
         self.hybs = hybs
         self.T = T
-        self.md = md = _Modes(hybs, T, d0)
+        self.md = md = BatchModes(hybs, T, d0)
         R = self.R = len(hybs)
         self.names = tuple(e.name for e in hybs[0].elements)
         self.key = np.zeros(R, int)
@@ -338,7 +68,7 @@ class _Lockstep:
         self.ETc = np.empty((R, md.N, md.N))
         self._events: list[tuple] = []  # (run, t, element, kind) arrays, in order of occurrence
         self._staged: list[tuple] = []
-        ramp = _K[: md.Kt]
+        ramp = EXPONENTS[: md.Kt]
         self._kpow = ramp
         self._inv_fact = 1.0 / np.cumprod(np.maximum(ramp, 1.0))
 
@@ -363,7 +93,7 @@ class _Lockstep:
             r, t, i, k = (np.concatenate(a) for a in zip(*self._events, strict=True))
             o = np.argsort(r, kind="stable")
             for rr, tt, ii, kk in zip(*(a[o].tolist() for a in (r, t, i, k)), strict=True):
-                out[rr].append(FrictionEvent(tt, self.names[ii], _KINDS[kk]))
+                out[rr].append(FrictionEvent(tt, self.names[ii], EVENT_KINDS[kk]))
         return [tuple(e) for e in out]
 
     def _zero_stuck(self, idx, z):
@@ -373,7 +103,7 @@ class _Lockstep:
             z[:, vs] = np.where(stuck, 0.0, z[:, vs])
 
     def _resolve(self, idx, z, felem, fval):
-        """The scalar ``_Hybrid.resolve`` for runs ``idx`` at states ``z``; ``felem``/``fval``: an element
+        """The scalar ``Hybrid.resolve`` for runs ``idx`` at states ``z``; ``felem``/``fval``: an element
         per run forced to slide that way (-1: none)."""
         md = self.md
         kv = md.kv[None]
@@ -384,18 +114,9 @@ class _Lockstep:
             fm = np.arange(md.ne)[None, :] == felem[:, None]
             ok = np.where(fm[:, None, :], kv == fval[:, None, None], ok)
         allowed = ok.all(axis=2)
-        lam, acc = _rv(z, md.LMT[idx]).reshape(idx.size, 2, md.nk, md.ne).transpose(1, 0, 2, 3)
-        lev = md.levels[idx][:, None, :]
-        e = np.abs(lam) - lev
-        stuck = md.stuckm[None]
-        cst = np.where(stuck & (e > 0.0), e / lev, 0.0)
-        a = kv * acc
-        csl = np.where(~stuck & free & (a < 0), -a / md.scale[idx][:, None, :], 0.0)
-        # per element one of the two is 0: with two elements the sum is the scalar's (stuck, then sliding)
-        viol = (cst + csl).sum(axis=2)
-        good = allowed & (viol <= 1e-12)
-        viol = np.where(allowed, viol, np.inf)
-        return np.where(good.any(axis=1), good.argmax(axis=1), viol.argmin(axis=1))
+        lam, sacc = _rv(z, md.LMT[idx]).reshape(idx.size, 2, md.nk, md.ne).transpose(1, 0, 2, 3)
+        lev, scale = md.levels[idx][:, None, :], md.scale[idx][:, None, :]
+        return pick(violations(lam, sacc, free, lev, scale), allowed)
 
     def _log(self, idx, old, new, t):
         md = self.md
@@ -411,7 +132,7 @@ class _Lockstep:
         self._staged.append((idx[s], t[s], i, kind))
 
     def _event(self, idx, z, rows, t):
-        """The scalar ``_Run.event`` for runs ``idx`` leaving their mode by event row ``rows`` at ``t``."""
+        """The scalar ``Run.event`` for runs ``idx`` leaving their mode by event row ``rows`` at ``t``."""
         md = self.md
         old = self.key[idx]
         elem = md.ev_elem[old, rows]
@@ -486,9 +207,9 @@ class _Lockstep:
         md = self.md
         self.n_fallback += 1
         hyb = self.hybs[r]
-        run = _Run(hyb, None, record=False)
+        run = Run(hyb, Disturbance.of(self.md.d0), record=False)
         n0 = hyb.n_expm
-        z, mode = run.advance_exact(z0.copy(), hyb.mode(md.keys[key0]), tk, self.T)
+        z, mode = Exact().advance(run, z0.copy(), hyb.mode(md.keys[key0]), tk, self.T)
         self.n_expm[r] += hyb.n_expm - n0
         Znew[r] = z
         self.key[r] = md.key_index[mode.key]
@@ -501,7 +222,7 @@ class _Lockstep:
                     np.full(len(run.events), r),
                     np.array([e.t for e in run.events]),
                     np.array([el[e.element] for e in run.events]),
-                    np.array([_KINDS.index(e.kind) for e in run.events]),
+                    np.array([EVENT_KINDS.index(e.kind) for e in run.events]),
                 )
             )
 
@@ -517,15 +238,7 @@ class _Lockstep:
         GD = zs @ md.PPT[q]
         G, D = GD[:, :, : md.E2], GD[:, :, md.E2 :]
         h = md.hstep[idx][:, None, None]
-        Ga, Gb, Da, Db = G[:, :-1], G[:, 1:], D[:, :-1], D[:, 1:]
-        # sign change, or a dip between two positive values that the tangents say may cross 0
-        flag = Gb < 0
-        at0 = Gb == 0
-        if at0.any():
-            flag |= at0 & (Ga > 0)
-        dip = (Da < 0) & (Db > 0)
-        if dip.any():
-            flag |= dip & (np.minimum(Ga + Da * h, Gb - Db * h) < 0)
+        flag = substep_flags(G[:, :-1], G[:, 1:], D[:, :-1], D[:, 1:], h)
         sub = flag.any(axis=2) & (np.arange(nbl - 1)[None, :] < m[:, None])
         hit = sub.any(axis=1)
         end = None
@@ -542,7 +255,7 @@ class _Lockstep:
         return (idx[h_], zs[h_, i], pos[h_] + i, np.zeros(n), np.zeros(n, int)), end
 
     def _fine_step(self, Fs, tk):
-        """One pass of the scalar ``_Run._fine`` loop for every run in the event search."""
+        """One pass of :meth:`Exact._fine`'s loop for every run in the event search."""
         md = self.md
         idx, z, pos, done, cnt = Fs
         q = idx * md.nk + self.key[idx]
@@ -563,22 +276,21 @@ class _Lockstep:
         if low.size:  # a row at or below 0 at the start: a missed or inherited sign is resolved here
             ql, zl, gl = q[low], z[low], g0[low]
             az = np.abs(zl)
-            tol = 1e-12 * (_rv(az, md.absPhiT[ql]) + 1e-300)
-            dtol = 1e-9 * (_rv(az, md.absPhiMT[ql]) + 1e-300)
-            neg = (gl < -tol) | ((gl <= 0) & (_rv(zl, md.PhiMT[ql]) < -dtol))
+            size_g, size_s = _rv(az, md.absPhiT[ql]), _rv(az, md.absPhiMT[ql])
+            neg = leaving_rows(gl, _rv(zl, md.PhiMT[ql]), size_g, size_s)
             has = neg.any(axis=1)
             ev_row[low[has]] = neg[has].argmax(axis=1)
         inh = ev_row >= 0
-        status, sigma, row = _earliest_roots(V @ PT)
-        status[inh] = 3
-        root = status == 1
-        ev_row[root] = row[root]
-        und = status == 2
-        fall = idx[und].tolist() if und.any() else []
+        hit = earliest_roots(V @ PT)
+        sigma, root = np.ones(f), np.zeros(f, bool)
+        if hit is not None:
+            rr, sigma[hit[0]], row = hit
+            root[rr] = ~inh[rr]
+            ev_row[rr[root[rr]]] = row[root[rr]]
         # the state at the root, or at the substep end where no root (sums of the terms)
         s_end = np.where(root, sigma, 1.0)
         z_end = np.matmul((s_end[:, None] ** self._kpow)[:, None, :], V)[:, 0]
-        z = np.where((status < 2)[:, None], z_end, z)
+        z = np.where(inh[:, None], z, z_end)
         done = np.where(root, done + sigma * rem, done)
         evs = np.flatnonzero(inh | root)
         if evs.size:
@@ -586,10 +298,8 @@ class _Lockstep:
             self._event(idx[evs], ze, ev_row[evs], tk + pos[evs] * L[evs] + done[evs])
             z[evs] = ze
         cnt = cnt + 1
-        if cnt.max() > _MAX_STEPS:
-            over = (cnt > _MAX_STEPS) & ~und
-            fall += idx[over].tolist()
-            und = und | over
+        und = cnt > _MAX_STEPS  # handed to the scalar event code, from the sample start
+        fall = idx[und].tolist() if und.any() else []
         going = (inh | root) & ~und & (L - done > 1e-13 * L)
         ended = ~(going | und)
         nF = None
@@ -668,12 +378,13 @@ def simulate_batch(
     x0=None,
     max_substep: float | None = None,
 ) -> list[Solution]:
-    """:func:`~servosynth.verification.simulate.simulate` (``Exact`` solver) of one controller on many
+    """:func:`~servosynth.verification.sampled.simulate` (``Exact`` solver) of one controller on many
     plants in lockstep.
 
     All runs advance together, sample by sample; the friction events of all runs are located together by
-    the scalar code's steps (see the module docstring), so each result equals ``simulate(plants[i], ...)``
-    to round-off, events included (a decision within round-off of an event boundary may differ). For
+    the scalar run's event kernel (see the module docstring), so each result equals
+    ``simulate(plants[i], ...)`` to round-off, events included (a decision within round-off of an event
+    boundary may differ). For
     Monte-Carlo runs and sweeps over plant parameters. All plants need the same state, input and
     friction-element structure. ``loop`` as for :func:`simulate`, with a constant disturbance (N·m) and no
     computational delay; run ``r`` draws its sensor noise from seed ``loop.noise_seed + r``. No
@@ -705,11 +416,9 @@ def simulate_batch(
         )
     sensor_lag = loop.sensor_lag
     solver = Exact(max_substep)
-    hybs = [_Hybrid(p, loop.friction, sensor_lag, max_substep) for p in plants]
+    hybs = [Hybrid(p, loop.friction, sensor_lag, max_substep) for p in plants]
     if any(h.contacts for h in hybs):
         # gear-backlash contact modes are not in the lockstep event search: one at a time, exactly
-        from servosynth.verification.simulate import simulate
-
         return [
             simulate(
                 p, controller, reference, t_final, loop=_run_loop(loop, r), x0=x0, solver=Exact(max_substep)
@@ -745,9 +454,10 @@ def simulate_batch(
     stuck_s = np.zeros((K + 1, R, ne), bool)
     c_init, c_step = _batch_controller(controller, R)
     cstate = None
-    measured = bool(loop.sensor_noise or loop.adc_step)
-    noise = loop.noise(K + 1, R)
-    chain, play = loop.has_command_chain, np.zeros(R)
+    start = Start(K + 1, R, 0.0, T)
+    measure = Pipe(loop, ("sample",), ARRAY, start)
+    command = Pipe(loop, ("command", "amplifier"), ARRAY, start)
+    measured, commanded = bool(measure), bool(command)
     iu = h0.iu
     stuckm = sim.md.stuckm
     for k in range(K + 1):
@@ -755,14 +465,14 @@ def simulate_batch(
         stuck_s[k] = stuckm[sim.key]
         ym = Z[:, n].copy() if sensor_lag else np.einsum("rj,rj->r", Czs, Z)
         if measured:
-            ym = loop.measure(ym, noise[k])
+            ym = measure(ym, k)
         ymeas[k] = ym
         if cstate is None:
             cstate = c_init(ym)
         u, cstate = c_step(cstate, ym, np.full(R, rs[k]))
         ucmd[k] = u
-        if chain:
-            u, play = loop.command_batch(u, play)
+        if commanded:
+            u = command(u, k)
         uapp[k] = u
         if k == K:
             break
